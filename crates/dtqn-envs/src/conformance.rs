@@ -1,0 +1,211 @@
+//! Replays episodes recorded from the original Python environments (see the conformance data's
+//! README) and checks every observation, reward, flag and the success criterion.
+//!
+//! Each line of a `.jsonl` file is one episode: its recorded start state, and per step the
+//! action, the random outcome where the domain is stochastic, and what the environment returned.
+//! The replay restores the start state, applies each action with the recorded outcome (after
+//! checking that outcome is possible) and compares everything else exactly.
+
+use crate::env::{EnvError, Step};
+use crate::memory_cards::MemoryCards;
+use crate::pomdp::{HALLWAY, HEAVENHELL_3, PomdpEnv, parse_pomdp};
+use serde_json::Value;
+use std::sync::Arc;
+
+/// The outcome of replaying one file.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FileReport {
+    /// Episodes in the file.
+    pub episodes: usize,
+    /// Episodes that matched in every field.
+    pub passed: usize,
+    /// The first mismatch: episode, step and field.
+    pub first_failure: Option<String>,
+}
+
+impl FileReport {
+    /// Episodes that did not match.
+    pub fn failed(&self) -> usize {
+        self.episodes - self.passed
+    }
+}
+
+/// Errors that stop a replay before any comparison (unreadable data, unknown domain).
+#[derive(Debug, thiserror::Error)]
+pub enum ConformanceError {
+    /// A line is not valid JSON or lacks a field.
+    #[error("line {line}: {message}")]
+    Malformed {
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// The file's `env` names no domain this crate can replay.
+    #[error("no conformance replay for environment `{0}`")]
+    UnknownEnv(String),
+    /// The environment rejected a recorded state.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+}
+
+enum Replayer {
+    Cards(MemoryCards),
+    Pomdp(PomdpEnv),
+}
+
+impl Replayer {
+    fn for_key(key: &str, episode: &Value) -> Result<Self, ConformanceError> {
+        Ok(match key {
+            k if k.starts_with("memory_cards_") => {
+                let n = episode["num_actions"].as_u64().unwrap_or(10) as usize;
+                Replayer::Cards(MemoryCards::new(n / 2)?)
+            }
+            "heavenhell_3" => {
+                Replayer::Pomdp(PomdpEnv::new("heavenhell", Arc::new(parse_pomdp(HEAVENHELL_3).map_err(EnvError::from)?)))
+            }
+            "hallway" => Replayer::Pomdp(PomdpEnv::new("hallway", Arc::new(parse_pomdp(HALLWAY).map_err(EnvError::from)?))),
+            other => return Err(ConformanceError::UnknownEnv(other.into())),
+        })
+    }
+
+    fn restore(&mut self, state: &Value) -> Result<Vec<f64>, String> {
+        match self {
+            Replayer::Cards(env) => {
+                let cards: Vec<u8> = serde_json::from_value(state["cards"].clone())
+                    .map_err(|e| format!("init.state.cards: {e}"))?;
+                let current = state["current"].as_u64().ok_or("init.state.current missing")?;
+                env.restore(&cards, current as usize).map_err(|e| e.to_string())
+            }
+            Replayer::Pomdp(env) => {
+                let s = state["s"].as_u64().ok_or("init.state.s missing")?;
+                env.restore(s as usize).map_err(|e| e.to_string())
+            }
+        }
+    }
+
+    fn step(&mut self, action: usize, rec: &Value) -> Result<Step, String> {
+        match self {
+            Replayer::Cards(env) => {
+                let next = rec["state"]["current"].as_u64().ok_or("state.current missing")?;
+                env.step_with(action, next as usize).map_err(|e| e.to_string())
+            }
+            Replayer::Pomdp(env) => {
+                let s2 = rec["state"]["s_sampled"].as_u64().ok_or("state.s_sampled missing")?;
+                let o = rec["obs"].as_u64().ok_or("obs is not an integer")?;
+                let step = env.step_with(action, s2 as usize, o as usize).map_err(|e| e.to_string())?;
+                let expect_s = rec["state"]["s"].as_i64().ok_or("state.s missing")?;
+                let got_s = env.current_state().map_or(-1, |s| s as i64);
+                if expect_s != got_s {
+                    return Err(format!("state.s: expected {expect_s}, got {got_s}"));
+                }
+                Ok(step)
+            }
+        }
+    }
+
+    /// The per-step success event as the recording defines it.
+    fn success_event(&self, step: &Step) -> bool {
+        match self {
+            Replayer::Cards(_) => step.success == Some(true),
+            Replayer::Pomdp(_) => step.reward > 0.0,
+        }
+    }
+}
+
+fn obs_of(v: &Value) -> Option<Vec<f64>> {
+    match v {
+        Value::Array(a) => a.iter().map(Value::as_f64).collect(),
+        Value::Number(n) => n.as_f64().map(|x| vec![x]),
+        _ => None,
+    }
+}
+
+/// Replays one episode; `Err` names the first differing step and field.
+pub fn replay_episode(episode: &Value) -> Result<(), String> {
+    let key = episode["env"].as_str().ok_or("`env` missing")?;
+    let mut env = Replayer::for_key(key, episode).map_err(|e| e.to_string())?;
+    let limit = episode["max_episode_steps"].as_u64();
+    let first = env.restore(&episode["init"]["state"])?;
+    let expected = obs_of(&episode["init"]["obs"]).ok_or("init.obs missing")?;
+    if first != expected {
+        return Err(format!("init.obs: expected {expected:?}, got {first:?}"));
+    }
+    let steps = episode["steps"].as_array().ok_or("`steps` missing")?;
+    let mut ret = 0.0f64;
+    let mut last_info = None;
+    for (i, rec) in steps.iter().enumerate() {
+        let at = |field: &str, e: &dyn std::fmt::Debug, g: &dyn std::fmt::Debug| {
+            format!("step {i}: {field}: expected {e:?}, got {g:?}")
+        };
+        let action = rec["a"].as_u64().ok_or_else(|| format!("step {i}: `a` missing"))? as usize;
+        let mut step = env.step(action, rec).map_err(|e| format!("step {i}: {e}"))?;
+        if let Some(limit) = limit {
+            step.truncated = (i as u64 + 1) >= limit && !step.terminated;
+        }
+        let exp_obs = obs_of(&rec["obs"]).ok_or_else(|| format!("step {i}: obs missing"))?;
+        if step.observation != exp_obs {
+            return Err(at("obs", &exp_obs, &step.observation));
+        }
+        let checks: [(&str, Value, Value); 6] = [
+            ("r", rec["r"].clone(), Value::from(step.reward)),
+            ("terminal", rec["terminal"].clone(), Value::from(step.terminated)),
+            ("truncated", rec["truncated"].clone(), Value::from(step.truncated)),
+            ("done", rec["done"].clone(), Value::from(step.done())),
+            ("info_success", rec["info_success"].clone(), step.success.map_or(Value::Null, Value::from)),
+            ("success", rec["success"].clone(), Value::from(env.success_event(&step))),
+        ];
+        for (field, e, g) in checks {
+            let equal = match (e.as_f64(), g.as_f64()) {
+                (Some(x), Some(y)) => x == y,
+                _ => e == g,
+            };
+            if !equal {
+                return Err(format!("step {i}: {field}: expected {e}, got {g}"));
+            }
+        }
+        ret += step.reward;
+        last_info = step.success;
+        if step.done() && i + 1 != steps.len() {
+            return Err(format!("step {i}: episode ended but the recording goes on"));
+        }
+    }
+    let summary = &episode["summary"];
+    let exp_ret = summary["return"].as_f64().ok_or("summary.return missing")?;
+    if ret != exp_ret {
+        return Err(format!("summary.return: expected {exp_ret:?}, got {ret:?}"));
+    }
+    let success = last_info == Some(true) || ret > 0.0;
+    if Value::from(success) != summary["dtqn_success"] {
+        return Err(format!("summary.dtqn_success: expected {}, got {success}", summary["dtqn_success"]));
+    }
+    if summary["length"].as_u64() != Some(steps.len() as u64) {
+        return Err("summary.length differs from the number of steps".into());
+    }
+    Ok(())
+}
+
+/// Replays every episode of a `.jsonl` text.
+pub fn replay_jsonl(text: &str) -> Result<FileReport, ConformanceError> {
+    let mut report = FileReport::default();
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let episode: Value = serde_json::from_str(line)
+            .map_err(|e| ConformanceError::Malformed { line: i + 1, message: e.to_string() })?;
+        let key = episode["env"].as_str().ok_or_else(|| ConformanceError::Malformed {
+            line: i + 1,
+            message: "`env` missing".into(),
+        })?;
+        // Fail fast on domains we cannot replay at all.
+        Replayer::for_key(key, &episode)?;
+        report.episodes += 1;
+        match replay_episode(&episode) {
+            Ok(()) => report.passed += 1,
+            Err(e) if report.first_failure.is_none() => {
+                let n = episode["episode"].as_u64().unwrap_or(i as u64);
+                report.first_failure = Some(format!("episode {n}, {e}"));
+            }
+            Err(_) => {}
+        }
+    }
+    Ok(report)
+}

@@ -1,0 +1,174 @@
+//! Builds environments from names or serde configs.
+
+use crate::cue_corridor::CueCorridor;
+use crate::env::{EnvError, EnvSpec, Environment};
+use crate::memory_cards::MemoryCards;
+use crate::pomdp::{HALLWAY, HEAVENHELL_3, PomdpEnv, parse_pomdp};
+use crate::time_limit::TimeLimit;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// What to build: a registry name (or a reference alias) and an optional time-limit override.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvConfig {
+    /// Registry name or alias, e.g. `heavenhell` or `POMDP-heavenhell_3-episodic-v0`.
+    pub name: String,
+    /// Time limit in steps: absent = the domain's default as the paper ran it, `0` = none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_limit: Option<u32>,
+}
+
+impl EnvConfig {
+    /// A config for `name` with the domain's default time limit.
+    pub fn new(name: impl Into<String>) -> Self {
+        Self { name: name.into(), time_limit: None }
+    }
+}
+
+/// One registry entry, as `dtqn envs` lists it.
+#[derive(Clone, Debug)]
+pub struct EnvInfo {
+    /// Canonical name.
+    pub name: &'static str,
+    /// Names from the reference code that build the same domain.
+    pub aliases: &'static [&'static str],
+    /// One line on the domain.
+    pub description: &'static str,
+    /// Spaces and default time limit.
+    pub spec: EnvSpec,
+}
+
+struct Entry {
+    name: &'static str,
+    aliases: &'static [&'static str],
+    description: &'static str,
+    default_time_limit: Option<u32>,
+    build: fn() -> Result<Box<dyn Environment>, EnvError>,
+}
+
+fn pomdp(name: &str, text: &str) -> Result<Box<dyn Environment>, EnvError> {
+    Ok(Box::new(PomdpEnv::new(name, Arc::new(parse_pomdp(text)?))))
+}
+
+const ENTRIES: &[Entry] = &[
+    Entry {
+        name: "memory-cards",
+        aliases: &["Memory-5-v0", "memory-cards-5"],
+        description: "Memory Cards, 5 pairs: find each card's partner, one card shown at a time",
+        default_time_limit: Some(50),
+        build: || Ok(Box::new(MemoryCards::new(5)?)),
+    },
+    Entry {
+        name: "heavenhell",
+        aliases: &["POMDP-heavenhell_3-episodic-v0", "heavenhell_3"],
+        description: "HeavenHell: ask the priest which side heaven is on, then walk there",
+        default_time_limit: None,
+        build: || pomdp("heavenhell", HEAVENHELL_3),
+    },
+    Entry {
+        name: "hallway",
+        aliases: &["POMDP-hallway-episodic-v0"],
+        description: "Littman's Hallway: noisy navigation to a goal cell",
+        default_time_limit: None,
+        build: || pomdp("hallway", HALLWAY),
+    },
+    Entry {
+        name: "cue-corridor",
+        aliases: &["cue-corridor-3"],
+        description: "Tiny memory probe: recall a cue after 3 blank steps (chance level 0.5)",
+        default_time_limit: None,
+        build: || Ok(Box::new(CueCorridor::new(3)?)),
+    },
+];
+
+fn find(name: &str) -> Option<&'static Entry> {
+    ENTRIES.iter().find(|e| {
+        e.name.eq_ignore_ascii_case(name) || e.aliases.iter().any(|a| a.eq_ignore_ascii_case(name))
+    })
+}
+
+/// The canonical name for `name` (which may be an alias).
+pub fn canonical_name(name: &str) -> Result<&'static str, EnvError> {
+    find(name).map(|e| e.name).ok_or_else(|| EnvError::UnknownName(name.into()))
+}
+
+/// Builds the environment `config` names, wrapped in its time limit.
+pub fn make_env(config: &EnvConfig) -> Result<Box<dyn Environment>, EnvError> {
+    let entry = find(&config.name).ok_or_else(|| EnvError::UnknownName(config.name.clone()))?;
+    let env = (entry.build)()?;
+    match config.time_limit.or(entry.default_time_limit) {
+        None | Some(0) => Ok(env),
+        Some(limit) => Ok(Box::new(TimeLimit::new(env, limit)?)),
+    }
+}
+
+/// Every registered environment with its spaces and default time limit.
+pub fn list_envs() -> Vec<EnvInfo> {
+    ENTRIES
+        .iter()
+        .map(|e| EnvInfo {
+            name: e.name,
+            aliases: e.aliases,
+            description: e.description,
+            spec: make_env(&EnvConfig::new(e.name)).expect("registered envs build").spec().clone(),
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_and_aliases_build_the_same_domain() {
+        for info in list_envs() {
+            for alias in info.aliases {
+                let env = make_env(&EnvConfig::new(*alias)).unwrap();
+                assert_eq!(env.spec(), &info.spec);
+            }
+        }
+        assert_eq!(make_env(&EnvConfig::new("Memory-5-v0")).unwrap().spec().max_episode_steps, Some(50));
+        assert_eq!(make_env(&EnvConfig::new("heavenhell")).unwrap().spec().max_episode_steps, None);
+    }
+
+    #[test]
+    fn unknown_names_are_errors() {
+        assert!(matches!(
+            make_env(&EnvConfig::new("no-such-env")),
+            Err(EnvError::UnknownName(n)) if n == "no-such-env"
+        ));
+    }
+
+    #[test]
+    fn time_limit_override() {
+        let cfg = EnvConfig { name: "heavenhell".into(), time_limit: Some(7) };
+        assert_eq!(make_env(&cfg).unwrap().spec().max_episode_steps, Some(7));
+        let cfg = EnvConfig { name: "memory-cards".into(), time_limit: Some(0) };
+        assert_eq!(make_env(&cfg).unwrap().spec().max_episode_steps, None);
+    }
+
+    #[test]
+    fn saved_state_restores_the_same_future() {
+        for info in list_envs() {
+            let mut a = make_env(&EnvConfig::new(info.name)).unwrap();
+            a.reset(Some(5));
+            let n = info.spec.n_actions;
+            for i in 0..3 {
+                if a.step(i % n).unwrap().done() {
+                    a.reset(None);
+                }
+            }
+            let saved = a.save_state();
+            let mut b = make_env(&EnvConfig::new(info.name)).unwrap();
+            b.load_state(&saved).unwrap();
+            for i in 0..40 {
+                let (sa, sb) = (a.step(i % n), b.step(i % n));
+                assert_eq!(sa, sb, "{}", info.name);
+                if sa.unwrap().done() {
+                    assert_eq!(a.reset(None), b.reset(None));
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,148 @@
+//! Property test: every window the buffer returns equals the window the reference agent builds
+//! with its five running arrays and stores whole (REFERENCE-BEHAVIOUR §4.2–4.3).
+
+use dtqn_replay::{ReplayBuffer, SequenceBatch};
+use proptest::prelude::*;
+
+/// One stored window in the reference's layout.
+#[derive(Clone, Debug, PartialEq)]
+struct RefWindow {
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    actions: Vec<i64>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+    episode_length: u32,
+}
+
+/// The reference agent's running arrays, written the naive way: fill, then shift-and-append.
+struct RefAgent {
+    k: usize,
+    d: usize,
+    pad: Vec<f32>,
+    obs: Vec<Vec<f32>>,
+    next_obs: Vec<Vec<f32>>,
+    action: Vec<i64>,
+    reward: Vec<f32>,
+    done: Vec<bool>,
+    t: usize,
+}
+
+impl RefAgent {
+    fn new(k: usize, pad: Vec<f32>) -> Self {
+        let d = pad.len();
+        Self { k, d, pad, obs: vec![], next_obs: vec![], action: vec![], reward: vec![], done: vec![], t: 0 }
+    }
+
+    fn start(&mut self, first: Vec<f32>, pad_action: i64) {
+        self.obs = vec![self.pad.clone(); self.k];
+        self.next_obs = vec![self.pad.clone(); self.k];
+        self.action = vec![pad_action; self.k];
+        self.reward = vec![0.0; self.k];
+        self.done = vec![true; self.k];
+        self.obs[0] = first;
+        self.t = 0;
+    }
+
+    fn step(&mut self, a: i64, r: f32, d: bool, next: Vec<f32>) -> RefWindow {
+        fn put<T: Clone>(v: &mut Vec<T>, t: usize, x: T) {
+            if t < v.len() {
+                v[t] = x;
+            } else {
+                v.remove(0);
+                v.push(x);
+            }
+        }
+        put(&mut self.action, self.t, a);
+        put(&mut self.reward, self.t, r);
+        put(&mut self.done, self.t, d);
+        put(&mut self.next_obs, self.t, next.clone());
+        let w = RefWindow {
+            obs: self.obs.concat(),
+            next_obs: self.next_obs.concat(),
+            actions: self.action.clone(),
+            rewards: self.reward.clone(),
+            dones: self.done.clone(),
+            episode_length: (self.t + 1).min(self.k) as u32,
+        };
+        put(&mut self.obs, self.t + 1, next);
+        self.t += 1;
+        let _ = self.d;
+        w
+    }
+}
+
+fn window_of(b: &SequenceBatch) -> RefWindow {
+    RefWindow {
+        obs: b.obs.clone(),
+        next_obs: b.next_obs.clone(),
+        actions: b.actions.clone(),
+        rewards: b.rewards.clone(),
+        dones: b.dones.iter().map(|&x| x == 1.0).collect(),
+        episode_length: b.episode_lengths[0],
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    #[test]
+    fn sampled_windows_equal_the_reference_windows(
+        k in 1usize..7,
+        capacity in 1usize..40,
+        d in 1usize..3,
+        episodes in prop::collection::vec((1usize..15, any::<bool>(), 0i64..4), 1..8),
+        seed in any::<u64>(),
+    ) {
+        let pad = vec![99.0; d];
+        let mut buf = ReplayBuffer::new(capacity, k, pad.clone()).unwrap();
+        let mut agent = RefAgent::new(k, pad);
+        let mut stored: Vec<RefWindow> = Vec::new();
+        let mut counter = seed % 1000;
+        let mut next_value = || { counter += 1; counter as f32 };
+        for (len, terminal_end, pad_action) in episodes {
+            let first: Vec<f32> = (0..d).map(|_| next_value()).collect();
+            agent.start(first.clone(), pad_action);
+            buf.begin_episode(pad_action as u32);
+            let mut cur = first;
+            for t in 0..len {
+                let next: Vec<f32> = (0..d).map(|_| next_value()).collect();
+                let a = ((t as i64) * 7 + pad_action) % 4;
+                let r = t as f32 * 0.5 - 1.0;
+                let done = terminal_end && t + 1 == len;
+                stored.push(agent.step(a, r, done, next.clone()));
+                buf.push(&cur, a as u32, r, done, &next).unwrap();
+                cur = next;
+            }
+        }
+        // The reference keeps the newest `capacity` windows in a FIFO.
+        let keep = stored.len().min(capacity);
+        let expected = &stored[stored.len() - keep..];
+        prop_assert_eq!(buf.len(), keep);
+        let mut batch = SequenceBatch::default();
+        for (i, w) in expected.iter().enumerate() {
+            buf.gather_into(&[i], &mut batch);
+            prop_assert_eq!(&window_of(&batch), w);
+        }
+    }
+}
+
+#[test]
+fn sampling_is_uniform_and_seeded() {
+    use rand::SeedableRng;
+    let mut buf = ReplayBuffer::new(8, 2, vec![0.0]).unwrap();
+    buf.begin_episode(0);
+    for i in 0..8 {
+        buf.push(&[i as f32], 0, 0.0, false, &[i as f32 + 1.0]).unwrap();
+    }
+    let mut rng = dtqn_replay::ReplayRng::seed_from_u64(3);
+    let mut counts = [0usize; 8];
+    for _ in 0..4000 {
+        let b = buf.sample(1, &mut rng);
+        let last = if b.episode_lengths[0] == 1 { b.obs[0] } else { b.obs[1] };
+        counts[last as usize] += 1;
+    }
+    assert!(counts.iter().all(|&c| (400..600).contains(&c)), "{counts:?}");
+    let a = buf.sample(32, &mut dtqn_replay::ReplayRng::seed_from_u64(9));
+    let b = buf.sample(32, &mut dtqn_replay::ReplayRng::seed_from_u64(9));
+    assert_eq!(a, b);
+}
