@@ -1,0 +1,225 @@
+//! The Deep Transformer Q-Network (REFERENCE-BEHAVIOUR §2).
+
+use crate::embedding::ObservationEmbedding;
+use crate::gate::{Gate, GateKind, GruGate};
+use crate::init::{self, param_rng};
+use crate::position::{PositionEncoding, PositionKind};
+use crate::qnetwork::{InputSpec, QNetwork, QNetworkConfig};
+use crate::transformer::{LayerOrder, TransformerLayer};
+use burn::module::Module;
+use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// Whether the GRU gates are shared by all layers (the reference) or owned by each layer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GateSharing {
+    /// One attention gate and one FFN gate used by every layer, `b_z = 0` (what the reference
+    /// code ends up with: its init resets the intended −2 bias).
+    #[default]
+    SharedReference,
+    /// GTrXL's form: a gate pair per layer, `b_z = −2`.
+    PerLayerGtrxl,
+}
+
+/// The DTQN hyperparameters; defaults are the paper's (d_model is 128 for Gridverse and
+/// Memory Cards, 64 for the others).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DtqnConfig {
+    /// Token width (`--inembed`).
+    pub d_model: usize,
+    /// Attention heads.
+    pub n_heads: usize,
+    /// Transformer blocks.
+    pub n_layers: usize,
+    /// Embedding width per discrete observation feature (`--obsembed`).
+    pub obs_embed_per_dim: usize,
+    /// Dropout probability (embedding sum, FFN output).
+    pub dropout: f64,
+    /// Combine step.
+    pub gate: GateKind,
+    /// GRU gate sharing (only used with `gate = "gru"`).
+    pub gate_sharing: GateSharing,
+    /// LayerNorm placement.
+    pub layer_order: LayerOrder,
+    /// Positional encoding.
+    pub position: PositionKind,
+}
+
+impl Default for DtqnConfig {
+    fn default() -> Self {
+        Self {
+            d_model: 128,
+            n_heads: 8,
+            n_layers: 2,
+            obs_embed_per_dim: 8,
+            dropout: 0.0,
+            gate: GateKind::Residual,
+            gate_sharing: GateSharing::SharedReference,
+            layer_order: LayerOrder::PostNorm,
+            position: PositionKind::Learned,
+        }
+    }
+}
+
+/// A pair of combine gates (attention, FFN).
+#[derive(Module, Debug)]
+pub struct GatePair {
+    /// Gate after attention.
+    pub attention: Gate,
+    /// Gate after the FFN.
+    pub ffn: Gate,
+}
+
+/// The DTQN network: embed → + positions → blocks → LayerNorm → `Linear-ReLU-Linear` head,
+/// with Q-values at every position.
+#[derive(Module, Debug)]
+pub struct Dtqn {
+    /// Observation embedding.
+    pub embedding: ObservationEmbedding,
+    /// Positional encoding.
+    pub position: PositionEncoding,
+    /// Dropout on the embedded tokens.
+    pub dropout: Dropout,
+    /// Transformer blocks.
+    pub layers: Vec<TransformerLayer>,
+    /// One pair shared by all layers, or one per layer.
+    pub gates: Vec<GatePair>,
+    /// Final LayerNorm.
+    pub norm: LayerNorm,
+    /// Head hidden layer `d → d`.
+    pub head1: Linear,
+    /// Head output `d → n_actions`.
+    pub head2: Linear,
+    /// Context length `k`.
+    #[module(skip)]
+    pub context_len: usize,
+    /// Number of actions.
+    #[module(skip)]
+    pub n_actions: usize,
+}
+
+impl DtqnConfig {
+    /// Checks the sizes.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.d_model == 0 || self.n_heads == 0 || self.n_layers == 0 || self.obs_embed_per_dim == 0 {
+            return Err("d_model, n_heads, n_layers and obs_embed_per_dim must be at least 1".into());
+        }
+        if self.d_model % self.n_heads != 0 {
+            return Err(format!("d_model {} is not divisible by n_heads {}", self.d_model, self.n_heads));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(format!("dropout {} is not in [0, 1)", self.dropout));
+        }
+        Ok(())
+    }
+}
+
+impl QNetworkConfig for DtqnConfig {
+    type Network = Dtqn;
+
+    fn init(&self, spec: &InputSpec, seed: u64, device: &Device) -> Dtqn {
+        let d = self.d_model;
+        let rng = &mut param_rng(seed);
+        let embedding = ObservationEmbedding::new(
+            &spec.obs_kind,
+            spec.obs_dim,
+            self.obs_embed_per_dim,
+            d,
+            rng,
+            device,
+        );
+        let position = PositionEncoding::new(self.position, spec.context_len, d, device);
+        let layers = (0..self.n_layers)
+            .map(|_| TransformerLayer::new(d, self.n_heads, self.dropout, self.layer_order, rng, device))
+            .collect();
+        let mut gate = |bias: f32| match self.gate {
+            GateKind::Residual => Gate::residual(),
+            GateKind::Gru => Gate { gru: Some(GruGate::new(d, bias, rng, device)) },
+        };
+        let gates = match (self.gate, self.gate_sharing) {
+            (GateKind::Gru, GateSharing::PerLayerGtrxl) => (0..self.n_layers)
+                .map(|_| GatePair { attention: gate(-2.0), ffn: gate(-2.0) })
+                .collect(),
+            _ => vec![GatePair { attention: gate(0.0), ffn: gate(0.0) }],
+        };
+        Dtqn {
+            embedding,
+            position,
+            dropout: DropoutConfig::new(self.dropout).init(),
+            layers,
+            gates,
+            norm: LayerNormConfig::new(d).init(device),
+            head1: init::linear(rng, d, d, true, device),
+            head2: init::linear(rng, d, spec.n_actions, true, device),
+            context_len: spec.context_len,
+            n_actions: spec.n_actions,
+        }
+    }
+}
+
+impl Dtqn {
+    fn run(&self, obs: Tensor<3>, with_weights: bool) -> (Tensor<3>, Vec<Tensor<4>>) {
+        let [_, l, _] = obs.dims();
+        assert!(l <= self.context_len, "history of {l} exceeds the context length {}", self.context_len);
+        let mut x = self.dropout.forward(self.position.forward(self.embedding.forward(obs)));
+        let mut weights = Vec::new();
+        for (i, layer) in self.layers.iter().enumerate() {
+            let g = &self.gates[i.min(self.gates.len() - 1)];
+            let (y, w) = layer.forward(x, &g.attention, &g.ffn, with_weights);
+            x = y;
+            weights.extend(w);
+        }
+        let q = self.head2.forward(relu(self.head1.forward(self.norm.forward(x))));
+        (q, weights)
+    }
+
+    /// Number of scalars the reference's `sum(p.numel())` prints: every parameter plus its
+    /// non-trainable tensors (a `k × k` causal mask per block; the zero table for `pos = none`).
+    pub fn reference_param_count(&self) -> usize {
+        let (k, d) = (self.context_len, self.head1.weight.dims()[0]);
+        let zero_table = if self.position.table.is_none() { k * d } else { 0 };
+        self.num_params() + self.layers.len() * k * k + zero_table
+    }
+
+    /// Number of trainable scalars (the sinusoidal table is fixed).
+    pub fn trainable_param_count(&self) -> usize {
+        let fixed = match (&self.position.table, self.position.kind) {
+            (Some(t), PositionKind::Sinusoidal) => t.dims().iter().product(),
+            _ => 0,
+        };
+        self.num_params() - fixed
+    }
+}
+
+impl QNetwork for Dtqn {
+    type State = ();
+
+    fn forward(&self, obs: Tensor<3>) -> Tensor<3> {
+        self.run(obs, false).0
+    }
+
+    fn forward_with_attention(&self, obs: Tensor<3>) -> (Tensor<3>, Vec<Tensor<4>>) {
+        self.run(obs, true)
+    }
+
+    fn initial_state(&self, _device: &Device) -> Self::State {}
+
+    fn act(&self, history: Tensor<3>, _state: ()) -> (Tensor<1>, ()) {
+        let [_, l, _] = history.dims();
+        let q = self.forward(history);
+        let a = q.dims()[2];
+        (q.slice([0..1, l - 1..l]).reshape([a]), ())
+    }
+
+    fn context_len(&self) -> usize {
+        self.context_len
+    }
+
+    fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+}

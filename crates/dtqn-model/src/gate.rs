@@ -1,0 +1,81 @@
+//! The combine step of a transformer block (REFERENCE-BEHAVIOUR §2.4).
+
+use crate::init::{self, ParamRng};
+use burn::module::Module;
+use burn::nn::Linear;
+use burn::tensor::activation::{sigmoid, tanh};
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// How a sublayer's output is combined with its input.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GateKind {
+    /// `x + y` (the paper's default).
+    #[default]
+    Residual,
+    /// GTrXL's GRU-type gate.
+    Gru,
+}
+
+/// GTrXL's GRU-type gate, with `x` the skip stream and `y` the sublayer output:
+/// `r = σ(W_r y + U_r x)`, `z = σ(W_z y + U_z x + b_z)`, `h = tanh(W_g y + U_g (r ⊙ x))`,
+/// `out = (1 − z) ⊙ x + z ⊙ h`. Only `W_z` has a bias.
+#[derive(Module, Debug)]
+pub struct GruGate {
+    w_r: Linear,
+    u_r: Linear,
+    w_z: Linear,
+    u_z: Linear,
+    w_g: Linear,
+    u_g: Linear,
+}
+
+impl GruGate {
+    /// A gate of width `d`; `bias` initialises `b_z` (the reference's init leaves it at 0).
+    pub fn new(d: usize, bias: f32, rng: &mut ParamRng, device: &Device) -> Self {
+        let mut w_z = init::linear(rng, d, d, true, device);
+        if bias != 0.0 {
+            w_z.bias = Some(burn::module::Param::from_tensor(Tensor::full([d], bias, device)));
+        }
+        Self {
+            w_r: init::linear(rng, d, d, false, device),
+            u_r: init::linear(rng, d, d, false, device),
+            w_z,
+            u_z: init::linear(rng, d, d, false, device),
+            w_g: init::linear(rng, d, d, false, device),
+            u_g: init::linear(rng, d, d, false, device),
+        }
+    }
+
+    /// Combines skip stream `x` with sublayer output `y`.
+    pub fn forward(&self, x: Tensor<3>, y: Tensor<3>) -> Tensor<3> {
+        let r = sigmoid(self.w_r.forward(y.clone()) + self.u_r.forward(x.clone()));
+        let z = sigmoid(self.w_z.forward(y.clone()) + self.u_z.forward(x.clone()));
+        let h = tanh(self.w_g.forward(y) + self.u_g.forward(r * x.clone()));
+        let one_minus_z = z.clone().neg().add_scalar(1.0);
+        one_minus_z * x + z * h
+    }
+}
+
+/// A combine step: residual when `gru` is `None`.
+#[derive(Module, Debug)]
+pub struct Gate {
+    /// The GRU-type gate, or `None` for `x + y`.
+    pub gru: Option<GruGate>,
+}
+
+impl Gate {
+    /// The residual combine `x + y`.
+    pub fn residual() -> Self {
+        Self { gru: None }
+    }
+
+    /// Combines skip stream `x` with sublayer output `y`.
+    pub fn forward(&self, x: Tensor<3>, y: Tensor<3>) -> Tensor<3> {
+        match &self.gru {
+            None => x + y,
+            Some(g) => g.forward(x, y),
+        }
+    }
+}

@@ -1,0 +1,240 @@
+//! One double-DQN training update (REFERENCE-BEHAVIOUR §4.4), shared by the trainer and the
+//! benchmarks: TD targets, MSE loss, backward, global gradient-norm clipping, optimizer step.
+
+use crate::qnetwork::QNetwork;
+use burn::module::{Module, ModuleVisitor, Param, ParamId};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+/// Which positions of each window enter the loss.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LossPositions {
+    /// Every position (the paper's intermediate Q-value loss).
+    #[default]
+    All,
+    /// The last position only (the reference's `--history` ablation).
+    Last,
+}
+
+/// Settings of the update.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UpdateConfig {
+    /// Discount γ.
+    pub gamma: f32,
+    /// Learning rate.
+    pub lr: f64,
+    /// Global gradient-norm clip (`None`: no clipping).
+    pub max_grad_norm: Option<f32>,
+    /// Positions in the loss.
+    pub loss_positions: LossPositions,
+    /// Train only on real (non-padded) positions; the reference includes padding with target 0.
+    pub mask_padding: bool,
+}
+
+/// One batch of windows as tensors (all on the plain, non-autodiff device).
+#[derive(Clone, Debug)]
+pub struct TdBatch {
+    /// `[B, k, D]` observations `o_t`.
+    pub obs: Tensor<3>,
+    /// `[B, k, D]` next observations `o_{t+1}`.
+    pub next_obs: Tensor<3>,
+    /// `[B, k]` actions.
+    pub actions: Tensor<2, Int>,
+    /// `[B, k]` rewards.
+    pub rewards: Tensor<2>,
+    /// `[B, k]` 1 where the step terminated or the slot is padding.
+    pub dones: Tensor<2>,
+    /// `[B, k]` 1 for real positions, 0 for padding.
+    pub valid: Tensor<2>,
+}
+
+impl TdBatch {
+    /// Builds the tensors from plain row-major vectors.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_vecs(
+        b: usize,
+        k: usize,
+        d: usize,
+        obs: Vec<f32>,
+        next_obs: Vec<f32>,
+        actions: Vec<i64>,
+        rewards: Vec<f32>,
+        dones: Vec<f32>,
+        valid: Vec<bool>,
+        device: &Device,
+    ) -> Self {
+        let valid: Vec<f32> = valid.into_iter().map(|v| if v { 1.0 } else { 0.0 }).collect();
+        Self {
+            obs: Tensor::from_data(TensorData::new(obs, [b, k, d]), device),
+            next_obs: Tensor::from_data(TensorData::new(next_obs, [b, k, d]), device),
+            actions: Tensor::from_data(TensorData::new(actions, [b, k]), device),
+            rewards: Tensor::from_data(TensorData::new(rewards, [b, k]), device),
+            dones: Tensor::from_data(TensorData::new(dones, [b, k]), device),
+            valid: Tensor::from_data(TensorData::new(valid, [b, k]), device),
+        }
+    }
+}
+
+/// What one update measured (the reference logs these).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// The loss (mean squared TD error).
+    pub td_error: f64,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Max of the Q-values of the taken actions.
+    pub q_max: f64,
+    /// Mean of them.
+    pub q_mean: f64,
+    /// Min of them.
+    pub q_min: f64,
+    /// Max of the targets.
+    pub target_max: f64,
+    /// Mean of the targets.
+    pub target_mean: f64,
+    /// Min of the targets.
+    pub target_min: f64,
+}
+
+/// Double-DQN targets `r + γ (1 − done) Q_target(o', argmax_a Q_policy(o', a))`, `[B, k]`.
+pub fn double_q_targets(
+    q_next_policy: Tensor<3>,
+    q_next_target: Tensor<3>,
+    rewards: Tensor<2>,
+    dones: Tensor<2>,
+    gamma: f32,
+) -> Tensor<2> {
+    let best = q_next_policy.argmax(2);
+    let value: Tensor<2> = q_next_target.gather(2, best).squeeze_dim(2);
+    rewards + dones.neg().add_scalar(1.0) * value.mul_scalar(gamma)
+}
+
+struct ParamList(Vec<(ParamId, usize)>);
+
+impl ModuleVisitor for ParamList {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.0.push((param.id, D));
+    }
+}
+
+/// Scales all gradients so that their global L2 norm is at most `max_norm` (PyTorch's
+/// `clip_grad_norm_`: coefficient `max_norm / (norm + 1e-6)`, capped at 1). Returns the norm
+/// before clipping. burn's own `GradientClipping::Norm` clips each parameter separately.
+pub fn clip_global_norm<M: Module>(grads: &mut GradientsParams, module: &M, max_norm: Option<f32>) -> f64 {
+    let mut list = ParamList(Vec::new());
+    module.visit(&mut list);
+    let mut sq: Option<Tensor<1>> = None;
+    macro_rules! each_rank {
+        ($id:expr, $rank:expr, |$g:ident| $body:expr) => {
+            match $rank {
+                1 => if let Some($g) = grads.get::<1>($id) { $body }
+                2 => if let Some($g) = grads.get::<2>($id) { $body }
+                3 => if let Some($g) = grads.get::<3>($id) { $body }
+                4 => if let Some($g) = grads.get::<4>($id) { $body }
+                r => panic!("parameters of rank {r} are not supported"),
+            }
+        };
+    }
+    for &(id, rank) in &list.0 {
+        each_rank!(id, rank, |g| {
+            let s = g.square().sum();
+            sq = Some(match sq.take() {
+                Some(acc) => acc + s,
+                None => s,
+            });
+        });
+    }
+    let Some(sq) = sq else { return 0.0 };
+    let norm = f64::from(sq.into_scalar::<f32>()).sqrt();
+    if let Some(max_norm) = max_norm {
+        let coef = f64::from(max_norm) / (norm + 1e-6);
+        if coef < 1.0 {
+            let coef = coef as f32;
+            for &(id, rank) in &list.0 {
+                match rank {
+                    1 => if let Some(g) = grads.remove::<1>(id) { grads.register(id, g.mul_scalar(coef)) }
+                    2 => if let Some(g) = grads.remove::<2>(id) { grads.register(id, g.mul_scalar(coef)) }
+                    3 => if let Some(g) = grads.remove::<3>(id) { grads.register(id, g.mul_scalar(coef)) }
+                    4 => if let Some(g) = grads.remove::<4>(id) { grads.register(id, g.mul_scalar(coef)) }
+                    _ => {}
+                }
+            }
+        }
+    }
+    norm
+}
+
+fn gather_actions(q: Tensor<3>, actions: Tensor<2, Int>) -> Tensor<2> {
+    q.gather(2, actions.unsqueeze_dim(2)).squeeze_dim(2)
+}
+
+/// One training update of `policy` (on an autodiff device) against `target`.
+///
+/// The target side (both no-grad forwards on `next_obs`) runs on the plain device; the loss is
+/// the mean over the selected positions of `(Q(o, a) − y)²`.
+pub fn td_update<N: QNetwork>(
+    policy: N,
+    target: &N,
+    optimizer: &mut ModuleOptimizer,
+    batch: &TdBatch,
+    config: &UpdateConfig,
+) -> (N, UpdateStats) {
+    let [_, k] = batch.rewards.dims();
+    let plain_policy = policy.valid();
+    let q_next_policy = plain_policy.forward(batch.next_obs.clone());
+    let q_next_target = target.forward(batch.next_obs.clone());
+    let mut y = double_q_targets(
+        q_next_policy,
+        q_next_target,
+        batch.rewards.clone(),
+        batch.dones.clone(),
+        config.gamma,
+    );
+    let obs = batch.obs.clone().autodiff();
+    let mut q = gather_actions(policy.forward(obs), batch.actions.clone().autodiff());
+    let mut w = batch.valid.clone();
+    if config.loss_positions == LossPositions::Last {
+        let b = y.dims()[0];
+        y = y.slice([0..b, k - 1..k]);
+        q = q.slice([0..b, k - 1..k]);
+        w = w.slice([0..b, k - 1..k]);
+    }
+    let diff = q.clone() - y.clone().autodiff();
+    let loss = if config.mask_padding {
+        let w = w.autodiff();
+        let count = w.clone().sum().clamp_min(1.0);
+        (diff.square() * w).sum() / count
+    } else {
+        diff.square().mean()
+    };
+    let q_plain = q.inner();
+    let stats_t = Tensor::cat(
+        vec![
+            loss.clone().inner(),
+            q_plain.clone().max(),
+            q_plain.clone().mean(),
+            q_plain.min(),
+            y.clone().max(),
+            y.clone().mean(),
+            y.min(),
+        ],
+        0,
+    );
+    let mut grads = GradientsParams::from_grads(loss.backward(), &policy);
+    let grad_norm = clip_global_norm(&mut grads, &policy, config.max_grad_norm);
+    let policy = optimizer.step(config.lr, policy, grads);
+    let s: Vec<f32> = stats_t.into_data().try_to_vec::<f32>().expect("f32 stats");
+    let stats = UpdateStats {
+        td_error: f64::from(s[0]),
+        grad_norm,
+        q_max: f64::from(s[1]),
+        q_mean: f64::from(s[2]),
+        q_min: f64::from(s[3]),
+        target_max: f64::from(s[4]),
+        target_mean: f64::from(s[5]),
+        target_min: f64::from(s[6]),
+    };
+    (policy, stats)
+}
