@@ -43,7 +43,7 @@ impl CueCorridor {
         }
         Ok(Self {
             spec: EnvSpec {
-                name: "cue-corridor".into(),
+                name: if delay == 3 { "cue-corridor".into() } else { format!("cue-corridor-{delay}") },
                 observation: ObservationSpec::Discrete { n: 4 },
                 n_actions: 2,
                 max_episode_steps: None,

@@ -88,16 +88,38 @@ fn find(name: &str) -> Option<&'static Entry> {
     })
 }
 
+/// Parameterised names: `memory-cards-N` (N pairs) and `cue-corridor-N` (N blank steps).
+fn parameterised(name: &str) -> Option<Result<(Box<dyn Environment>, Option<u32>), EnvError>> {
+    let lower = name.to_ascii_lowercase();
+    let (prefix, n) = lower.rsplit_once('-')?;
+    let n: u32 = n.parse().ok()?;
+    match prefix {
+        "memory-cards" => Some(MemoryCards::new(n as usize).map(|e| (Box::new(e) as _, Some(50)))),
+        "cue-corridor" => Some(CueCorridor::new(n).map(|e| (Box::new(e) as _, None))),
+        _ => None,
+    }
+}
+
 /// The canonical name for `name` (which may be an alias).
-pub fn canonical_name(name: &str) -> Result<&'static str, EnvError> {
-    find(name).map(|e| e.name).ok_or_else(|| EnvError::UnknownName(name.into()))
+pub fn canonical_name(name: &str) -> Result<String, EnvError> {
+    if let Some(e) = find(name) {
+        return Ok(e.name.to_string());
+    }
+    match parameterised(name) {
+        Some(Ok(_)) => Ok(name.to_ascii_lowercase()),
+        Some(Err(e)) => Err(e),
+        None => Err(EnvError::UnknownName(name.into())),
+    }
 }
 
 /// Builds the environment `config` names, wrapped in its time limit.
 pub fn make_env(config: &EnvConfig) -> Result<Box<dyn Environment>, EnvError> {
-    let entry = find(&config.name).ok_or_else(|| EnvError::UnknownName(config.name.clone()))?;
-    let env = (entry.build)()?;
-    match config.time_limit.or(entry.default_time_limit) {
+    let (env, default_limit) = match find(&config.name) {
+        Some(entry) => ((entry.build)()?, entry.default_time_limit),
+        None => parameterised(&config.name)
+            .ok_or_else(|| EnvError::UnknownName(config.name.clone()))??,
+    };
+    match config.time_limit.or(default_limit) {
         None | Some(0) => Ok(env),
         Some(limit) => Ok(Box::new(TimeLimit::new(env, limit)?)),
     }
@@ -130,6 +152,10 @@ mod tests {
         }
         assert_eq!(make_env(&EnvConfig::new("Memory-5-v0")).unwrap().spec().max_episode_steps, Some(50));
         assert_eq!(make_env(&EnvConfig::new("heavenhell")).unwrap().spec().max_episode_steps, None);
+        let cards = make_env(&EnvConfig::new("memory-cards-3")).unwrap();
+        assert_eq!(cards.spec().n_actions, 6);
+        assert!(matches!(make_env(&EnvConfig::new("memory-cards-0")), Err(EnvError::BadConfig(_))));
+        assert_eq!(canonical_name("POMDP-heavenhell_3-episodic-v0").unwrap(), "heavenhell");
     }
 
     #[test]

@@ -1,0 +1,188 @@
+//! The CSV schema of a run directory.
+
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+use std::collections::VecDeque;
+use std::path::Path;
+
+/// One evaluation: a row of `results.csv`.
+///
+/// Columns: `step,success_rate,return,episode_length,hours,mean_success_rate,mean_return,
+/// mean_episode_length`; the `mean_*` columns are running means over the last 10 evaluations,
+/// as the reference logs them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    /// Training step (gradient steps done, counted from 0 after prefill).
+    pub step: u64,
+    /// Fraction of evaluation episodes that succeeded.
+    pub success_rate: f64,
+    /// Mean undiscounted return.
+    #[serde(rename = "return")]
+    pub episode_return: f64,
+    /// Mean episode length.
+    pub episode_length: f64,
+    /// Wall-clock hours since the run started (summed over resumes).
+    pub hours: f64,
+    /// Running mean of `success_rate`.
+    pub mean_success_rate: f64,
+    /// Running mean of `return`.
+    pub mean_return: f64,
+    /// Running mean of `episode_length`.
+    pub mean_episode_length: f64,
+}
+
+/// Training statistics averaged over one evaluation period: a row of `losses.csv`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LossRecord {
+    /// Step of the evaluation that closed the period.
+    pub step: u64,
+    /// Number of updates averaged.
+    pub updates: u64,
+    /// Mean squared TD error.
+    pub td_error: f64,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Max Q of the taken actions.
+    pub q_max: f64,
+    /// Mean Q.
+    pub q_mean: f64,
+    /// Min Q.
+    pub q_min: f64,
+    /// Max target.
+    pub target_max: f64,
+    /// Mean target.
+    pub target_mean: f64,
+    /// Min target.
+    pub target_min: f64,
+}
+
+/// A running mean over the last `window` values (the reference's ring buffer of 10).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunningMean {
+    window: usize,
+    values: VecDeque<f64>,
+}
+
+impl RunningMean {
+    /// A mean over the last `window` values (`window ≥ 1`).
+    pub fn new(window: usize) -> Self {
+        Self { window: window.max(1), values: VecDeque::new() }
+    }
+
+    /// Adds a value and returns the mean of the last `window` values.
+    pub fn push(&mut self, x: f64) -> f64 {
+        if self.values.len() == self.window {
+            self.values.pop_front();
+        }
+        self.values.push_back(x);
+        self.mean()
+    }
+
+    /// The current mean (0 when empty).
+    pub fn mean(&self) -> f64 {
+        if self.values.is_empty() {
+            0.0
+        } else {
+            self.values.iter().sum::<f64>() / self.values.len() as f64
+        }
+    }
+}
+
+/// Errors reading run files.
+#[derive(Debug, thiserror::Error)]
+pub enum SchemaError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A row does not fit the schema.
+    #[error("{path}: {source}")]
+    Csv {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: csv::Error,
+    },
+}
+
+/// Reads every row of a CSV file written with this schema.
+pub fn read_csv<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, SchemaError> {
+    let p = path.display().to_string();
+    let mut reader = csv::Reader::from_path(path).map_err(|source| SchemaError::Csv { path: p.clone(), source })?;
+    reader
+        .deserialize()
+        .collect::<Result<Vec<T>, _>>()
+        .map_err(|source| SchemaError::Csv { path: p, source })
+}
+
+/// Rewrites a CSV file keeping the header and the rows whose `step` column is ≤ `step`
+/// (used on resume to drop rows written after the checkpoint). Missing files are left alone.
+pub fn truncate_csv_after_step(path: &Path, step: u64) -> Result<(), SchemaError> {
+    let p = path.display().to_string();
+    let io = |source| SchemaError::Io { path: p.clone(), source };
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(io(e)),
+    };
+    let mut out = String::with_capacity(text.len());
+    for (i, line) in text.lines().enumerate() {
+        let keep = i == 0
+            || line
+                .split(',')
+                .next()
+                .and_then(|s| s.parse::<u64>().ok())
+                .is_some_and(|s| s <= step);
+        if keep && !line.is_empty() {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    std::fs::write(path, out).map_err(io)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn running_mean_keeps_the_last_window() {
+        let mut m = RunningMean::new(3);
+        assert_eq!(m.push(1.0), 1.0);
+        m.push(2.0);
+        assert_eq!(m.push(3.0), 2.0);
+        assert_eq!(m.push(7.0), 4.0);
+    }
+
+    #[test]
+    fn csv_round_trip_and_truncation() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("results.csv");
+        let mut w = csv::Writer::from_path(&path).unwrap();
+        for step in [0, 5, 10] {
+            w.serialize(EvalRecord {
+                step,
+                success_rate: 0.5,
+                episode_return: -1.0,
+                episode_length: 3.0,
+                hours: 0.1,
+                mean_success_rate: 0.5,
+                mean_return: -1.0,
+                mean_episode_length: 3.0,
+            })
+            .unwrap();
+        }
+        w.flush().unwrap();
+        drop(w);
+        let header = std::fs::read_to_string(&path).unwrap();
+        assert!(header.starts_with(
+            "step,success_rate,return,episode_length,hours,mean_success_rate,mean_return,mean_episode_length\n"
+        ));
+        truncate_csv_after_step(&path, 5).unwrap();
+        let rows: Vec<EvalRecord> = read_csv(&path).unwrap();
+        assert_eq!(rows.iter().map(|r| r.step).collect::<Vec<_>>(), vec![0, 5]);
+    }
+}

@@ -1,0 +1,377 @@
+//! The run configuration: one TOML document, resolved from a preset (or the paper's defaults for
+//! the domain), an optional config file and command-line flags, in that order.
+
+use crate::device::DeviceChoice;
+use crate::schedule::ScheduleKind;
+use anyhow::{Context, bail};
+use dtqn_envs::{EnvConfig, make_env, registry::canonical_name};
+use dtqn_model::DtqnConfig;
+use dtqn_model::update::LossPositions;
+use serde::{Deserialize, Serialize};
+
+/// Which network is trained.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// Deep Transformer Q-Network.
+    #[default]
+    Dtqn,
+}
+
+impl ModelKind {
+    /// Parses a `--model` value (case-insensitive).
+    pub fn parse(name: &str) -> anyhow::Result<Self> {
+        match name.to_ascii_lowercase().as_str() {
+            "dtqn" => Ok(Self::Dtqn),
+            other => bail!("unknown model `{other}`; available: dtqn"),
+        }
+    }
+}
+
+/// Replay, optimisation and loss settings (REFERENCE-BEHAVIOUR §4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Uniform-random steps stored before training (not counted in `steps`).
+    pub prefill_steps: u64,
+    /// Windows per batch.
+    pub batch_size: usize,
+    /// Context length k.
+    pub context_len: usize,
+    /// Windows the replay buffer holds (one per environment step).
+    pub buffer_capacity: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Adam ε (PyTorch's 1e-8; burn's default is 1e-5).
+    pub adam_epsilon: f32,
+    /// Discount γ.
+    pub gamma: f32,
+    /// Global gradient-norm clip.
+    pub max_grad_norm: f32,
+    /// Steps between hard copies of the policy into the target network (also at step 0).
+    pub target_update_period: u64,
+    /// `all` = intermediate Q-values (the paper), `last` = last position only.
+    pub loss_positions: LossPositions,
+    /// Exclude padded positions from the loss (the reference includes them with target 0).
+    pub mask_padding: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            prefill_steps: 50_000,
+            batch_size: 32,
+            context_len: 50,
+            buffer_capacity: 500_000,
+            lr: 3e-4,
+            adam_epsilon: 1e-8,
+            gamma: 0.99,
+            max_grad_norm: 1.0,
+            target_update_period: 10_000,
+            loss_positions: LossPositions::All,
+            mask_padding: false,
+        }
+    }
+}
+
+/// The ε-greedy schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExplorationConfig {
+    /// `geometric` (the reference's "LinearAnneal") or `linear`.
+    pub schedule: ScheduleKind,
+    /// ε at step 0.
+    pub start: f64,
+    /// Final ε.
+    pub end: f64,
+    /// Schedule "duration" D in steps; absent = `steps / 10` as in the reference.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub duration: Option<u64>,
+}
+
+impl Default for ExplorationConfig {
+    fn default() -> Self {
+        Self { schedule: ScheduleKind::Geometric, start: 1.0, end: 0.1, duration: None }
+    }
+}
+
+/// Evaluation protocol (REFERENCE-BEHAVIOUR §4.7).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Steps between evaluations (also at step 0).
+    pub period: u64,
+    /// Greedy episodes per evaluation.
+    pub episodes: usize,
+    /// Step cap of an evaluation episode on domains without a time limit; absent =
+    /// `100 × context_len` (5,000) as in the reference.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_steps_without_limit: Option<u64>,
+    /// Evaluations in the running means of the `mean_*` columns.
+    pub running_mean_window: usize,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self { period: 5_000, episodes: 10, max_steps_without_limit: None, running_mean_window: 10 }
+    }
+}
+
+/// Checkpoint frequency.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CheckpointConfig {
+    /// Write a checkpoint every this many evaluations (1 = every evaluation).
+    pub every_evals: u64,
+}
+
+impl Default for CheckpointConfig {
+    fn default() -> Self {
+        Self { every_evals: 1 }
+    }
+}
+
+/// Everything that defines a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Seed of every random stream (networks, replay sampling, exploration, both environments).
+    pub seed: u64,
+    /// Training steps after prefill (one environment step and one gradient step each).
+    pub steps: u64,
+    /// Backend.
+    #[serde(default)]
+    pub device: DeviceChoice,
+    /// Network family.
+    #[serde(default)]
+    pub model: ModelKind,
+    /// Domain.
+    pub env: EnvConfig,
+    /// DTQN hyperparameters.
+    #[serde(default)]
+    pub dtqn: DtqnConfig,
+    /// Replay, optimiser, loss.
+    #[serde(default)]
+    pub train: TrainConfig,
+    /// ε schedule.
+    #[serde(default)]
+    pub exploration: ExplorationConfig,
+    /// Evaluation protocol.
+    #[serde(default)]
+    pub eval: EvalConfig,
+    /// Checkpoints.
+    #[serde(default)]
+    pub checkpoint: CheckpointConfig,
+}
+
+/// The paper's configuration for a domain: its hyperparameters with `d_model` 64 for Hallway,
+/// HeavenHell and Car Flag and 128 for the others (REFERENCE-BEHAVIOUR §1.3).
+pub fn paper_config(env_name: &str) -> anyhow::Result<RunConfig> {
+    let name = canonical_name(env_name)?;
+    let d_model = if ["hallway", "heavenhell", "car-flag"].contains(&name.as_str()) { 64 } else { 128 };
+    Ok(RunConfig {
+        seed: 1,
+        steps: 2_000_000,
+        device: DeviceChoice::Flex,
+        model: ModelKind::Dtqn,
+        env: EnvConfig::new(name),
+        dtqn: DtqnConfig { d_model, ..DtqnConfig::default() },
+        train: TrainConfig::default(),
+        exploration: ExplorationConfig::default(),
+        eval: EvalConfig::default(),
+        checkpoint: CheckpointConfig::default(),
+    })
+}
+
+/// A named preset with its one-line description.
+pub struct Preset {
+    /// Name for `--preset`.
+    pub name: &'static str,
+    /// What it is for.
+    pub description: &'static str,
+    build: fn() -> RunConfig,
+}
+
+fn demo() -> RunConfig {
+    let mut c = paper_config("cue-corridor-6").expect("registered");
+    c.steps = 6_000;
+    c.dtqn = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
+    c.train.prefill_steps = 1_000;
+    c.train.context_len = 10;
+    c.train.buffer_capacity = 20_000;
+    c.train.lr = 1e-3;
+    c.train.target_update_period = 250;
+    c.exploration = ExplorationConfig { schedule: ScheduleKind::Linear, start: 1.0, end: 0.05, duration: Some(1_500) };
+    c.eval.period = 250;
+    c.eval.episodes = 20;
+    c
+}
+
+fn smoke_heavenhell() -> RunConfig {
+    let mut c = paper_config("heavenhell").expect("registered");
+    c.steps = 60_000;
+    c.dtqn = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
+    c.train.prefill_steps = 5_000;
+    c.train.context_len = 20;
+    c.train.buffer_capacity = 100_000;
+    c.train.lr = 1e-3;
+    c.train.target_update_period = 1_000;
+    c.exploration = ExplorationConfig { schedule: ScheduleKind::Linear, start: 1.0, end: 0.05, duration: Some(20_000) };
+    c.eval.period = 1_000;
+    c.eval.max_steps_without_limit = Some(200);
+    c
+}
+
+/// The presets `--preset` accepts.
+pub const PRESETS: &[Preset] = &[
+    Preset {
+        name: "demo",
+        description: "DTQN learns to recall a cue over 6 blank steps (cue-corridor-6), ~1 min on a 2-core CPU",
+        build: demo,
+    },
+    Preset {
+        name: "smoke-heavenhell",
+        description: "small, fast DTQN on HeavenHell, designed to reach 0.9 success in under 30 min on a 2-core CPU",
+        build: smoke_heavenhell,
+    },
+    Preset {
+        name: "paper-heavenhell",
+        description: "the paper's settings on HeavenHell (d_model 64, 2M steps)",
+        build: || paper_config("heavenhell").expect("registered"),
+    },
+    Preset {
+        name: "paper-memory-cards",
+        description: "the paper's settings on Memory Cards (d_model 128, 2M steps)",
+        build: || paper_config("memory-cards").expect("registered"),
+    },
+    Preset {
+        name: "paper-hallway",
+        description: "the paper's settings on Hallway (d_model 64, 2M steps)",
+        build: || paper_config("hallway").expect("registered"),
+    },
+];
+
+/// The preset called `name`.
+pub fn preset(name: &str) -> anyhow::Result<RunConfig> {
+    PRESETS
+        .iter()
+        .find(|p| p.name.eq_ignore_ascii_case(name))
+        .map(|p| (p.build)())
+        .ok_or_else(|| {
+            let names: Vec<&str> = PRESETS.iter().map(|p| p.name).collect();
+            anyhow::anyhow!("unknown preset `{name}`; available: {}", names.join(", "))
+        })
+}
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+impl RunConfig {
+    /// Overlays a TOML document (`text`, read from `origin`) on this config.
+    pub fn overlay_toml(&self, text: &str, origin: &str) -> anyhow::Result<Self> {
+        let over: toml::Table = toml::from_str(text).with_context(|| format!("config {origin}"))?;
+        let mut base = toml::Table::try_from(self).context("serialising the base config")?;
+        merge(&mut base, over);
+        let merged = toml::to_string(&base).context("serialising the merged config")?;
+        toml::from_str(&merged).with_context(|| format!("config {origin}"))
+    }
+
+    /// Parses a complete config (as written to a run's `config.toml`).
+    pub fn from_toml(text: &str, origin: &str) -> anyhow::Result<Self> {
+        toml::from_str(text).with_context(|| format!("config {origin}"))
+    }
+
+    /// The config as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("configs serialise")
+    }
+
+    /// Fills every "absent = default" field with its value and checks every value, so that the
+    /// written `config.toml` states everything the run used.
+    pub fn resolve(mut self) -> anyhow::Result<Self> {
+        let env = make_env(&self.env)?;
+        self.env.name = canonical_name(&self.env.name)?;
+        self.env.time_limit = Some(env.spec().max_episode_steps.unwrap_or(0));
+        self.exploration.duration.get_or_insert((self.steps / 10).max(1));
+        self.eval.max_steps_without_limit.get_or_insert(100 * self.train.context_len as u64);
+        self.validate()?;
+        Ok(self)
+    }
+
+    fn validate(&self) -> anyhow::Result<()> {
+        let t = &self.train;
+        let check = |ok: bool, what: &str| if ok { Ok(()) } else { Err(anyhow::anyhow!("invalid config: {what}")) };
+        check(self.steps >= 1, "steps must be at least 1")?;
+        check(t.batch_size >= 1, "train.batch_size must be at least 1")?;
+        check(t.context_len >= 1, "train.context_len must be at least 1")?;
+        check(t.buffer_capacity >= t.batch_size, "train.buffer_capacity must be at least train.batch_size")?;
+        check(t.lr > 0.0 && t.lr.is_finite(), "train.lr must be positive")?;
+        check(t.adam_epsilon > 0.0, "train.adam_epsilon must be positive")?;
+        check((0.0..=1.0).contains(&t.gamma), "train.gamma must be in [0, 1]")?;
+        check(t.max_grad_norm > 0.0, "train.max_grad_norm must be positive")?;
+        check(t.target_update_period >= 1, "train.target_update_period must be at least 1")?;
+        let e = &self.exploration;
+        check((0.0..=1.0).contains(&e.start) && (0.0..=1.0).contains(&e.end), "exploration.start and end must be in [0, 1]")?;
+        check(self.eval.period >= 1, "eval.period must be at least 1")?;
+        check(self.eval.episodes >= 1, "eval.episodes must be at least 1")?;
+        check(self.eval.running_mean_window >= 1, "eval.running_mean_window must be at least 1")?;
+        check(self.eval.max_steps_without_limit != Some(0), "eval.max_steps_without_limit must be at least 1")?;
+        check(self.checkpoint.every_evals >= 1, "checkpoint.every_evals must be at least 1")?;
+        self.dtqn.validate().map_err(|e| anyhow::anyhow!("invalid config: dtqn: {e}"))?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_resolve_and_round_trip() {
+        for p in PRESETS {
+            let c = preset(p.name).unwrap().resolve().unwrap();
+            assert_eq!(RunConfig::from_toml(&c.to_toml(), "test").unwrap(), c, "{}", p.name);
+        }
+    }
+
+    #[test]
+    fn paper_defaults_per_domain() {
+        let c = paper_config("Memory-5-v0").unwrap().resolve().unwrap();
+        assert_eq!(c.dtqn.d_model, 128);
+        assert_eq!(c.env.time_limit, Some(50));
+        assert_eq!(c.exploration.duration, Some(200_000));
+        assert_eq!(c.eval.max_steps_without_limit, Some(5_000));
+        assert_eq!(paper_config("heavenhell").unwrap().dtqn.d_model, 64);
+    }
+
+    #[test]
+    fn overlay_changes_only_what_it_names_and_rejects_typos() {
+        let base = paper_config("heavenhell").unwrap();
+        let c = base.overlay_toml("[train]\nlr = 0.001\n", "x.toml").unwrap();
+        assert_eq!(c.train.lr, 0.001);
+        assert_eq!(c.train.batch_size, 32);
+        let err = base.overlay_toml("[train]\nlrr = 0.001\n", "x.toml").unwrap_err();
+        assert!(format!("{err:#}").contains("lrr"), "{err:#}");
+        assert!(base.overlay_toml("[train\n", "x.toml").is_err());
+    }
+
+    #[test]
+    fn bad_values_are_rejected() {
+        let mut c = paper_config("heavenhell").unwrap();
+        c.train.gamma = 1.5;
+        assert!(c.resolve().unwrap_err().to_string().contains("gamma"));
+        let mut c = paper_config("heavenhell").unwrap();
+        c.dtqn.n_heads = 5;
+        assert!(c.resolve().is_err());
+        assert!(paper_config("nope").is_err());
+        assert!(preset("nope").unwrap_err().to_string().contains("available"));
+    }
+}

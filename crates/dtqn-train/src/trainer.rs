@@ -1,0 +1,535 @@
+//! The training loop (REFERENCE-BEHAVIOUR §4), top to bottom.
+//!
+//! ```text
+//! prefill: uniform-random steps into the replay buffer
+//! for step in 0..steps:
+//!     act ε-greedily on the episode's last ≤ k observations, step the env, store the step
+//!     anneal ε
+//!     one double-DQN update on a sampled batch of k-windows
+//!     step % target_update_period == 0 → hard target copy
+//!     step % eval.period == 0          → greedy evaluation, CSV rows, checkpoint
+//! ```
+
+use crate::checkpoint::{self, EpisodeSnapshot, LossSums, Snapshot};
+use crate::config::{ModelKind, RunConfig};
+use crate::progress::Progress;
+use crate::schedule::Epsilon;
+use anyhow::{Context, bail};
+use burn::module::Module;
+use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::store::ModuleRecord;
+use burn::tensor::{Device, Tensor, TensorData};
+use dtqn_analysis::{EvalRecord, LossRecord, RunningMean, truncate_csv_after_step};
+use dtqn_envs::{Environment, make_env};
+use dtqn_model::update::{TdBatch, UpdateConfig, td_update};
+use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
+use dtqn_replay::{ReplayBuffer, ReplayRng, SequenceBatch};
+use rand::{Rng, SeedableRng};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// File names inside a run directory.
+pub mod files {
+    /// The resolved configuration.
+    pub const CONFIG: &str = "config.toml";
+    /// One row per evaluation.
+    pub const RESULTS: &str = "results.csv";
+    /// One row per evaluation period.
+    pub const LOSSES: &str = "losses.csv";
+    /// The latest checkpoint.
+    pub const CHECKPOINT: &str = "checkpoint.bin";
+    /// Written when the run completed.
+    pub const FINISHED: &str = "finished.json";
+}
+
+/// How to start.
+#[derive(Clone, Debug, Default)]
+pub struct TrainOptions {
+    /// Continue from the directory's checkpoint (a finished run is left alone; an empty
+    /// directory starts fresh).
+    pub resume: bool,
+    /// Progress reporting.
+    pub progress: Progress,
+}
+
+/// What a run ended with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainSummary {
+    /// Every evaluation row, including those written before a resume.
+    pub evaluations: Vec<EvalRecord>,
+    /// Whether the run had already finished before this call.
+    pub already_finished: bool,
+}
+
+/// The network input layout for `env`.
+pub fn input_spec(env: &dyn Environment, context_len: usize) -> InputSpec {
+    let spec = env.spec();
+    InputSpec {
+        obs_dim: spec.observation.dim(),
+        obs_kind: match spec.observation.vocab_size() {
+            Some(vocab_size) => ObsKind::Discrete { vocab_size },
+            None => ObsKind::Continuous,
+        },
+        n_actions: spec.n_actions,
+        context_len,
+    }
+}
+
+/// Index of the first maximum (PyTorch's `argmax` tie rule).
+pub fn argmax(values: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in values.iter().enumerate() {
+        if v > values[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+fn to_f32(obs: &[f64]) -> Vec<f32> {
+    obs.iter().map(|&x| x as f32).collect()
+}
+
+/// Greedy action of `net` on `history` (the last ≤ k observations, flattened).
+pub fn greedy_action<N: QNetwork>(net: &N, history: &[f32], obs_dim: usize, device: &Device) -> usize {
+    let l = history.len() / obs_dim;
+    let x = Tensor::<3>::from_data(TensorData::new(history.to_vec(), [1, l, obs_dim]), device);
+    let (q, _) = net.act(x, net.initial_state(device));
+    argmax(&q.into_data().try_to_vec::<f32>().expect("f32 Q-values"))
+}
+
+/// Appends `obs` to a flattened history, keeping the last `k` observations.
+fn push_history(history: &mut Vec<f32>, obs: &[f32], k: usize) {
+    history.extend_from_slice(obs);
+    let excess = history.len().saturating_sub(k * obs.len());
+    history.drain(..excess);
+}
+
+/// The outcome of one evaluation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EvalOutcome {
+    /// Fraction of successful episodes.
+    pub success_rate: f64,
+    /// Mean return.
+    pub mean_return: f64,
+    /// Mean length.
+    pub mean_length: f64,
+}
+
+/// Runs `episodes` greedy episodes of `net` on `env` (REFERENCE-BEHAVIOUR §4.7). The first reset
+/// uses `first_seed` when given. Success: the last step's `is_success`, or a return > 0 (summed
+/// in f64, in step order).
+pub fn evaluate<N: QNetwork>(
+    net: &N,
+    env: &mut dyn Environment,
+    episodes: usize,
+    cap_without_limit: u64,
+    mut first_seed: Option<u64>,
+    device: &Device,
+) -> anyhow::Result<EvalOutcome> {
+    let k = net.context_len();
+    let obs_dim = env.spec().observation.dim();
+    let cap = env.spec().max_episode_steps.map_or(cap_without_limit, u64::from);
+    let (mut successes, mut total_return, mut total_len) = (0usize, 0.0f64, 0u64);
+    for _ in 0..episodes {
+        let first = env.reset(first_seed.take());
+        let mut history = Vec::new();
+        push_history(&mut history, &to_f32(&first), k);
+        let mut ret = 0.0f64;
+        let mut last_success = None;
+        let mut len = 0;
+        while len < cap {
+            let a = greedy_action(net, &history, obs_dim, device);
+            let step = env.step(a)?;
+            ret += step.reward;
+            last_success = step.success;
+            len += 1;
+            if step.done() {
+                break;
+            }
+            push_history(&mut history, &to_f32(&step.observation), k);
+        }
+        successes += usize::from(last_success == Some(true) || ret > 0.0);
+        total_return += ret;
+        total_len += len;
+    }
+    let n = episodes as f64;
+    Ok(EvalOutcome { success_rate: successes as f64 / n, mean_return: total_return / n, mean_length: total_len as f64 / n })
+}
+
+struct Loop<N: QNetwork> {
+    cfg: RunConfig,
+    out: PathBuf,
+    device: Device,
+    ad_device: Device,
+    policy: N,
+    target: N,
+    optimizer: ModuleOptimizer,
+    replay: ReplayBuffer,
+    env: Box<dyn Environment>,
+    eval_env: Box<dyn Environment>,
+    eval_env_seeded: bool,
+    explore_rng: rand_chacha::ChaCha8Rng,
+    replay_rng: ReplayRng,
+    epsilon: Epsilon,
+    episode: EpisodeSnapshot,
+    eval_means: [RunningMean; 3],
+    evals_done: u64,
+    loss_sums: LossSums,
+    hours_before: f64,
+    started: Instant,
+    update_cfg: UpdateConfig,
+    batch: SequenceBatch,
+    obs_dim: usize,
+    n_actions: usize,
+}
+
+impl<N: QNetwork> Loop<N> {
+    fn hours(&self) -> f64 {
+        self.hours_before + self.started.elapsed().as_secs_f64() / 3600.0
+    }
+
+    fn begin_episode(&mut self, first: &[f64]) {
+        let pad_action = self.explore_rng.random_range(0..self.n_actions) as u32;
+        self.replay.begin_episode(pad_action);
+        self.episode.history.clear();
+        push_history(&mut self.episode.history, &to_f32(first), self.cfg.train.context_len);
+        self.episode.t = 0;
+    }
+
+    /// One environment step with action `a`, stored in the buffer.
+    fn env_step(&mut self, a: usize) -> anyhow::Result<()> {
+        let k = self.cfg.train.context_len;
+        let d = self.obs_dim;
+        let step = self.env.step(a)?;
+        let next = to_f32(&step.observation);
+        let current = self.episode.history[self.episode.history.len() - d..].to_vec();
+        self.replay.push(&current, a as u32, step.reward as f32, step.terminated, &next)?;
+        self.episode.t += 1;
+        if step.done() {
+            let first = self.env.reset(None);
+            self.begin_episode(&first);
+        } else {
+            push_history(&mut self.episode.history, &next, k);
+        }
+        Ok(())
+    }
+
+    fn update(&mut self) {
+        let t = &self.cfg.train;
+        if !self.replay.can_sample(t.batch_size) {
+            return;
+        }
+        self.replay.sample_into(t.batch_size, &mut self.replay_rng, &mut self.batch);
+        let b = &self.batch;
+        let batch = TdBatch::from_vecs(
+            b.batch_size,
+            b.context_len,
+            b.obs_dim,
+            b.obs.clone(),
+            b.next_obs.clone(),
+            b.actions.clone(),
+            b.rewards.clone(),
+            b.dones.clone(),
+            b.valid.clone(),
+            &self.device,
+        );
+        let policy = self.policy.clone();
+        let (policy, stats) = td_update(policy, &self.target, &mut self.optimizer, &batch, &self.update_cfg);
+        self.policy = policy;
+        let s = &mut self.loss_sums;
+        s.updates += 1;
+        for (acc, v) in s.sums.iter_mut().zip([
+            stats.td_error,
+            stats.grad_norm,
+            stats.q_max,
+            stats.q_mean,
+            stats.q_min,
+            stats.target_max,
+            stats.target_mean,
+            stats.target_min,
+        ]) {
+            *acc += v;
+        }
+    }
+
+    fn append_row<T: serde::Serialize>(&self, file: &str, row: &T) -> anyhow::Result<()> {
+        let path = self.out.join(file);
+        let exists = path.exists() && std::fs::metadata(&path)?.len() > 0;
+        let f = std::fs::OpenOptions::new().create(true).append(true).open(&path)?;
+        let mut w = csv::WriterBuilder::new().has_headers(!exists).from_writer(f);
+        w.serialize(row).with_context(|| format!("writing {}", path.display()))?;
+        w.flush()?;
+        Ok(())
+    }
+
+    fn evaluate_and_log(&mut self, step: u64, progress: &Progress) -> anyhow::Result<EvalRecord> {
+        let seed = (!self.eval_env_seeded).then_some(self.cfg.seed);
+        self.eval_env_seeded = true;
+        let plain = self.policy.valid();
+        let cap = self.cfg.eval.max_steps_without_limit.expect("resolved");
+        let outcome = evaluate(&plain, self.eval_env.as_mut(), self.cfg.eval.episodes, cap, seed, &self.device)?;
+        let hours = self.hours();
+        let [ms, mr, ml] = &mut self.eval_means;
+        let record = EvalRecord {
+            step,
+            success_rate: outcome.success_rate,
+            episode_return: outcome.mean_return,
+            episode_length: outcome.mean_length,
+            hours,
+            mean_success_rate: ms.push(outcome.success_rate),
+            mean_return: mr.push(outcome.mean_return),
+            mean_episode_length: ml.push(outcome.mean_length),
+        };
+        self.append_row(files::RESULTS, &record)?;
+        let s = &self.loss_sums;
+        let n = s.updates.max(1) as f64;
+        let m = s.sums.map(|x| x / n);
+        self.append_row(
+            files::LOSSES,
+            &LossRecord {
+                step,
+                updates: s.updates,
+                td_error: m[0],
+                grad_norm: m[1],
+                q_max: m[2],
+                q_mean: m[3],
+                q_min: m[4],
+                target_max: m[5],
+                target_mean: m[6],
+                target_min: m[7],
+            },
+        )?;
+        self.loss_sums = LossSums::default();
+        self.evals_done += 1;
+        progress.evaluation(&record, self.epsilon.value());
+        Ok(record)
+    }
+
+    fn snapshot(&self, step_done: u64) -> anyhow::Result<Snapshot> {
+        let bytes = |m: N| m.into_record().into_bytes().map(|b| b.to_vec()).map_err(|e| anyhow::anyhow!("{e:?}"));
+        Ok(Snapshot {
+            config_toml: self.cfg.to_toml(),
+            step_done,
+            hours: self.hours(),
+            epsilon: self.epsilon.clone(),
+            explore_rng: self.explore_rng.clone(),
+            replay_rng: self.replay_rng.clone(),
+            env_state: self.env.save_state().to_string(),
+            eval_env_state: self.eval_env.save_state().to_string(),
+            eval_env_seeded: self.eval_env_seeded,
+            episode: self.episode.clone(),
+            eval_means: self.eval_means.clone(),
+            evals_done: self.evals_done,
+            loss_sums: self.loss_sums.clone(),
+            policy: bytes(self.policy.clone())?,
+            target: bytes(self.target.clone())?,
+            optimizer: self.optimizer.into_bytes().map_err(|e| anyhow::anyhow!("{e:?}"))?.to_vec(),
+            replay: self.replay.clone(),
+        })
+    }
+}
+
+fn load_module<N: Module>(module: N, bytes: Vec<u8>) -> anyhow::Result<N> {
+    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))?;
+    module.try_load_record(record).map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))
+}
+
+/// Trains (or resumes) the run described by `cfg` in directory `out`.
+pub fn train(cfg: &RunConfig, out: &Path, options: &TrainOptions) -> anyhow::Result<TrainSummary> {
+    let cfg = cfg.clone().resolve()?;
+    match cfg.model {
+        ModelKind::Dtqn => train_with(cfg.dtqn.clone(), cfg, out, options),
+    }
+}
+
+fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRecord>> {
+    let path = out.join(files::RESULTS);
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    Ok(dtqn_analysis::read_csv(&path)?)
+}
+
+fn train_with<C: QNetworkConfig>(
+    net_cfg: C,
+    cfg: RunConfig,
+    out: &Path,
+    options: &TrainOptions,
+) -> anyhow::Result<TrainSummary> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let config_path = out.join(files::CONFIG);
+    let ckpt_path = out.join(files::CHECKPOINT);
+    let finished = out.join(files::FINISHED);
+    let has_run = config_path.exists() || out.join(files::RESULTS).exists();
+    if options.resume {
+        if finished.exists() {
+            options.progress.note(&format!("{} already finished; nothing to do", out.display()));
+            return Ok(TrainSummary { evaluations: read_rows(out)?, already_finished: true });
+        }
+        if config_path.exists() {
+            let stored = RunConfig::from_toml(&std::fs::read_to_string(&config_path)?, &config_path.display().to_string())?;
+            if stored != cfg {
+                bail!(
+                    "{} was started with a different configuration; resume with the same command (see {})",
+                    out.display(),
+                    config_path.display()
+                );
+            }
+        }
+    } else if has_run {
+        bail!(
+            "{} already holds a run; pass --resume to continue it, or choose another --out",
+            out.display()
+        );
+    }
+
+    let device = cfg.device.device()?;
+    let ad_device = device.clone().autodiff();
+    let env = make_env(&cfg.env)?;
+    let eval_env = make_env(&cfg.env)?;
+    let spec = input_spec(env.as_ref(), cfg.train.context_len);
+    let pad: Vec<f32> = to_f32(&env.spec().observation.padding());
+    let policy = net_cfg.init(&spec, cfg.seed, &ad_device);
+    let target = policy.valid();
+    let update_cfg = UpdateConfig {
+        gamma: cfg.train.gamma,
+        lr: cfg.train.lr,
+        max_grad_norm: Some(cfg.train.max_grad_norm),
+        loss_positions: cfg.train.loss_positions,
+        mask_padding: cfg.train.mask_padding,
+    };
+    let seed = cfg.seed;
+    let mut lp = Loop {
+        out: out.to_path_buf(),
+        device: device.clone(),
+        ad_device,
+        replay: ReplayBuffer::new(cfg.train.buffer_capacity, cfg.train.context_len, pad)?,
+        obs_dim: spec.obs_dim,
+        n_actions: spec.n_actions,
+        policy,
+        target,
+        optimizer: AdamConfig::new().with_epsilon(cfg.train.adam_epsilon).init(),
+        env,
+        eval_env,
+        eval_env_seeded: false,
+        explore_rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(1)),
+        replay_rng: ReplayRng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(2)),
+        epsilon: Epsilon::new(
+            cfg.exploration.schedule,
+            cfg.exploration.start,
+            cfg.exploration.end,
+            cfg.exploration.duration.expect("resolved"),
+        ),
+        episode: EpisodeSnapshot { history: Vec::new(), t: 0 },
+        eval_means: std::array::from_fn(|_| RunningMean::new(cfg.eval.running_mean_window)),
+        evals_done: 0,
+        loss_sums: LossSums::default(),
+        hours_before: 0.0,
+        started: Instant::now(),
+        update_cfg,
+        batch: SequenceBatch::default(),
+        cfg,
+    };
+
+    let mut first_step = 0;
+    let resumed = options.resume && ckpt_path.exists();
+    if resumed {
+        let snap = checkpoint::load(&ckpt_path)?;
+        let stored = RunConfig::from_toml(&snap.config_toml, "checkpoint")?;
+        if stored != lp.cfg {
+            bail!("checkpoint {} belongs to a different configuration", ckpt_path.display());
+        }
+        lp.policy = load_module(lp.policy, snap.policy)?;
+        lp.target = load_module(lp.target, snap.target)?;
+        lp.optimizer = lp
+            .optimizer
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(snap.optimizer))
+            .map_err(|e| anyhow::anyhow!("checkpoint optimizer: {e:?}"))?;
+        let parse = |s: &str| serde_json::from_str::<serde_json::Value>(s).context("checkpoint environment state");
+        lp.env.load_state(&parse(&snap.env_state)?)?;
+        lp.eval_env.load_state(&parse(&snap.eval_env_state)?)?;
+        if snap.replay.context_len() != lp.cfg.train.context_len || snap.replay.obs_dim() != lp.obs_dim {
+            bail!("checkpoint replay buffer does not fit the configuration");
+        }
+        lp.replay = snap.replay;
+        lp.eval_env_seeded = snap.eval_env_seeded;
+        lp.explore_rng = snap.explore_rng;
+        lp.replay_rng = snap.replay_rng;
+        lp.epsilon = snap.epsilon;
+        lp.episode = snap.episode;
+        lp.eval_means = snap.eval_means;
+        lp.evals_done = snap.evals_done;
+        lp.loss_sums = snap.loss_sums;
+        lp.hours_before = snap.hours;
+        first_step = snap.step_done + 1;
+        truncate_csv_after_step(&out.join(files::RESULTS), snap.step_done)?;
+        truncate_csv_after_step(&out.join(files::LOSSES), snap.step_done)?;
+        options.progress.note(&format!("resuming {} after step {}", out.display(), snap.step_done));
+    } else {
+        // A fresh start (also after a kill before the first checkpoint): clear partial output.
+        for f in [files::RESULTS, files::LOSSES, files::CHECKPOINT] {
+            let p = out.join(f);
+            if p.exists() {
+                std::fs::remove_file(&p)?;
+            }
+        }
+        std::fs::write(&config_path, lp.cfg.to_toml())?;
+        let first = lp.env.reset(Some(seed));
+        lp.begin_episode(&first);
+        let prefill = lp.cfg.train.prefill_steps;
+        let bar = options.progress.phase("prefill", prefill);
+        for i in 0..prefill {
+            let a = lp.explore_rng.random_range(0..lp.n_actions);
+            lp.env_step(a)?;
+            if i % 256 == 0 {
+                bar.set(i);
+            }
+        }
+        bar.finish();
+    }
+
+    let steps = lp.cfg.steps;
+    let bar = options.progress.phase("train", steps);
+    bar.set(first_step);
+    let k = lp.cfg.train.context_len;
+    let _ = k;
+    let loop_start = Instant::now();
+    for step in first_step..steps {
+        // Act: the ε draw comes first; no forward pass on random steps (as the reference).
+        let a = if lp.explore_rng.random::<f64>() < lp.epsilon.value() {
+            lp.explore_rng.random_range(0..lp.n_actions)
+        } else {
+            let plain = lp.policy.valid();
+            greedy_action(&plain, &lp.episode.history, lp.obs_dim, &lp.device)
+        };
+        lp.env_step(a)?;
+        lp.epsilon.anneal();
+        lp.update();
+        if step % lp.cfg.train.target_update_period == 0 {
+            lp.target = lp.policy.valid();
+        }
+        if step % lp.cfg.eval.period == 0 {
+            lp.evaluate_and_log(step, &options.progress)?;
+            if lp.evals_done % lp.cfg.checkpoint.every_evals == 0 {
+                checkpoint::save(&ckpt_path, &lp.snapshot(step)?)?;
+            }
+        }
+        if step % 16 == 0 {
+            let rate = (step + 1 - first_step) as f64 / loop_start.elapsed().as_secs_f64().max(1e-9);
+            bar.train_status(step + 1, rate, lp.epsilon.value());
+        }
+    }
+    bar.finish();
+    let _ = &lp.ad_device;
+    let evaluations = read_rows(out)?;
+    let summary = serde_json::json!({
+        "steps": steps,
+        "hours": lp.hours(),
+        "final_mean_success_rate": evaluations.last().map(|r| r.mean_success_rate),
+        "final_mean_return": evaluations.last().map(|r| r.mean_return),
+    });
+    std::fs::write(&finished, serde_json::to_string_pretty(&summary)?)?;
+    options.progress.note(&format!("done: results in {}", out.join(files::RESULTS).display()));
+    Ok(TrainSummary { evaluations, already_finished: false })
+}
