@@ -124,7 +124,7 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
         "training {:?} on {} (seed {}, {} steps, device {}) into {}",
         cfg.model, cfg.env.name, cfg.seed, cfg.steps, cfg.device, out.display()
     ));
-    let summary = trainer::train(&cfg, &out, &TrainOptions { resume: args.resume, progress })?;
+    let summary = trainer::train(&cfg, &out, &TrainOptions { resume: args.resume, progress, stop_after_step: None })?;
     if let Some(last) = summary.evaluations.last() {
         println!(
             "final: step {} mean_success_rate {:.3} mean_return {:.3} ({})",

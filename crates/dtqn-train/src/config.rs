@@ -199,8 +199,8 @@ fn demo() -> RunConfig {
     c.train.prefill_steps = 1_000;
     c.train.context_len = 10;
     c.train.buffer_capacity = 20_000;
-    c.train.lr = 1e-3;
-    c.train.target_update_period = 250;
+    c.train.lr = 3e-3;
+    c.train.target_update_period = 100;
     c.exploration = ExplorationConfig { schedule: ScheduleKind::Linear, start: 1.0, end: 0.05, duration: Some(1_500) };
     c.eval.period = 250;
     c.eval.episodes = 20;

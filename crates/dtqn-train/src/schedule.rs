@@ -45,8 +45,8 @@ impl Epsilon {
                 (self.value - (self.value - self.end) / self.duration).max(self.end)
             }
             ScheduleKind::Linear => {
-                let frac = (self.steps as f64 / self.duration).min(1.0);
-                self.start + (self.end - self.start) * frac
+                let frac = self.steps as f64 / self.duration;
+                if frac >= 1.0 { self.end } else { self.start + (self.end - self.start) * frac }
             }
         };
     }

@@ -50,6 +50,10 @@ pub struct TrainOptions {
     pub resume: bool,
     /// Progress reporting.
     pub progress: Progress,
+    /// Stop after this training step as if the process had been killed there (no finish
+    /// marker; the next `resume` continues from the last checkpoint). For job schedulers with
+    /// time limits, and for tests.
+    pub stop_after_step: Option<u64>,
 }
 
 /// What a run ended with.
@@ -161,7 +165,6 @@ struct Loop<N: QNetwork> {
     cfg: RunConfig,
     out: PathBuf,
     device: Device,
-    ad_device: Device,
     policy: N,
     target: N,
     optimizer: ModuleOptimizer,
@@ -403,7 +406,6 @@ fn train_with<C: QNetworkConfig>(
     let mut lp = Loop {
         out: out.to_path_buf(),
         device: device.clone(),
-        ad_device,
         replay: ReplayBuffer::new(cfg.train.buffer_capacity, cfg.train.context_len, pad)?,
         obs_dim: spec.obs_dim,
         n_actions: spec.n_actions,
@@ -492,8 +494,6 @@ fn train_with<C: QNetworkConfig>(
     let steps = lp.cfg.steps;
     let bar = options.progress.phase("train", steps);
     bar.set(first_step);
-    let k = lp.cfg.train.context_len;
-    let _ = k;
     let loop_start = Instant::now();
     for step in first_step..steps {
         // Act: the ε draw comes first; no forward pass on random steps (as the reference).
@@ -515,13 +515,17 @@ fn train_with<C: QNetworkConfig>(
                 checkpoint::save(&ckpt_path, &lp.snapshot(step)?)?;
             }
         }
+        if options.stop_after_step == Some(step) {
+            bar.finish();
+            options.progress.note(&format!("stopped after step {step}"));
+            return Ok(TrainSummary { evaluations: read_rows(out)?, already_finished: false });
+        }
         if step % 16 == 0 {
             let rate = (step + 1 - first_step) as f64 / loop_start.elapsed().as_secs_f64().max(1e-9);
             bar.train_status(step + 1, rate, lp.epsilon.value());
         }
     }
     bar.finish();
-    let _ = &lp.ad_device;
     let evaluations = read_rows(out)?;
     let summary = serde_json::json!({
         "steps": steps,

@@ -1,0 +1,85 @@
+//! Bad input gives one clear error line and a non-zero exit, never a panic.
+
+use std::process::Command;
+
+fn dtqn(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_dtqn")).args(args).output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn assert_error(args: &[&str], needle: &str) {
+    let (ok, _, err) = dtqn(args);
+    assert!(!ok, "{args:?} succeeded");
+    assert!(err.contains(needle), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+}
+
+#[test]
+fn unknown_names_and_bad_values_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let out = out.to_str().unwrap();
+    assert_error(&["train", "--env", "nope", "--out", out], "unknown environment `nope`");
+    assert_error(&["train", "--preset", "nope", "--out", out], "unknown preset `nope`");
+    assert_error(&["train", "--env", "heavenhell", "--model", "lstm", "--out", out], "unknown model `lstm`");
+    assert_error(&["train", "--out", out], "give --env NAME or --preset NAME");
+    assert_error(&["train", "--env", "heavenhell", "--steps", "0", "--out", out], "steps must be at least 1");
+    assert_error(&["train", "--env", "heavenhell", "--config", "/no/such.toml", "--out", out], "/no/such.toml");
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[train]\nlr = \"fast\"\n").unwrap();
+    assert_error(&["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out], "bad.toml");
+    std::fs::write(&bad, "[trian]\nlr = 0.1\n").unwrap();
+    assert_error(&["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out], "trian");
+    assert_error(&["train", "--env", "heavenhell", "--device", "tpu", "--out", out], "tpu");
+    assert!(!std::path::Path::new(out).join("results.csv").exists());
+}
+
+#[test]
+fn corrupt_checkpoints_are_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("checkpoint.bin");
+    std::fs::write(&ck, b"DTQNCKP1\0\0\0\0garbage").unwrap();
+    assert_error(&["eval", "--checkpoint", ck.to_str().unwrap()], "corrupt");
+    std::fs::write(&ck, b"hello").unwrap();
+    assert_error(&["eval", "--checkpoint", ck.to_str().unwrap()], "not a dtqn checkpoint");
+    assert_error(&["eval", "--checkpoint", "/no/such/dir"], "/no/such/dir");
+}
+
+#[test]
+fn envs_lists_every_domain() {
+    let (ok, out, _) = dtqn(&["envs"]);
+    assert!(ok);
+    for name in ["memory-cards", "heavenhell", "hallway", "cue-corridor", "Memory-5-v0", "MultiDiscrete([7; 10])"] {
+        assert!(out.contains(name), "{out}");
+    }
+}
+
+#[test]
+fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let out_s = out.to_str().unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(
+        &cfg,
+        "steps = 30\n[dtqn]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\nprefill_steps = 100\ncontext_len = 4\n[eval]\nperiod = 10\nepisodes = 3\n",
+    )
+    .unwrap();
+    let args = ["train", "--env", "cue-corridor", "--config", cfg.to_str().unwrap(), "--out", out_s, "-q"];
+    let (ok, stdout, err) = dtqn(&args);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("results.csv"), "{stdout}");
+    let before = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert_eq!(before.lines().count(), 4);
+    assert_error(&args, "already holds a run");
+    assert_eq!(before, std::fs::read_to_string(out.join("results.csv")).unwrap());
+    let (ok, stdout, err) = dtqn(&["eval", "--checkpoint", out_s, "--episodes", "4"]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("success_rate: "), "{stdout}");
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(config.contains("time_limit = 0") && config.contains("duration = 3"), "{config}");
+}

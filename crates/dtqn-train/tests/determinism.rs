@@ -1,0 +1,99 @@
+//! Same config and seed on the CPU backend give identical logs (except wall-clock hours);
+//! a killed run resumed from its checkpoint gives the logs of an uninterrupted run.
+
+mod common;
+
+use dtqn_train::progress::Progress;
+use dtqn_train::{TrainOptions, train};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn quiet() -> TrainOptions {
+    TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() }
+}
+
+#[test]
+fn same_seed_same_results_other_seed_other_results() {
+    let (a, b, c) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let cfg = common::tiny(600);
+    train(&cfg, a.path(), &quiet()).unwrap();
+    train(&cfg, b.path(), &quiet()).unwrap();
+    let mut other = cfg.clone();
+    other.seed = 2;
+    train(&other, c.path(), &quiet()).unwrap();
+    assert_eq!(common::results_without_hours(a.path()), common::results_without_hours(b.path()));
+    let la = std::fs::read_to_string(a.path().join("losses.csv")).unwrap();
+    assert_eq!(la, std::fs::read_to_string(b.path().join("losses.csv")).unwrap());
+    assert_ne!(la, std::fs::read_to_string(c.path().join("losses.csv")).unwrap());
+}
+
+#[test]
+fn resumed_run_equals_uninterrupted_run_in_process() {
+    let (full, part) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let mut cfg = common::tiny(1_000);
+    cfg.checkpoint.every_evals = 2; // checkpoints after the evaluations at steps 200, 600
+    train(&cfg, full.path(), &quiet()).unwrap();
+    // Stop after step 500: the row of step 400 was written after the last checkpoint (200).
+    let stop = TrainOptions { stop_after_step: Some(500), ..quiet() };
+    train(&cfg, part.path(), &stop).unwrap();
+    assert!(!part.path().join("finished.json").exists());
+    let rows = std::fs::read_to_string(part.path().join("results.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 4, "header + steps 0, 200, 400");
+    let resume = TrainOptions { resume: true, ..quiet() };
+    train(&cfg, part.path(), &resume).unwrap();
+    assert_eq!(common::results_without_hours(full.path()), common::results_without_hours(part.path()));
+    assert_eq!(
+        std::fs::read_to_string(full.path().join("losses.csv")).unwrap(),
+        std::fs::read_to_string(part.path().join("losses.csv")).unwrap()
+    );
+}
+
+#[test]
+fn sigkill_then_resume_equals_uninterrupted() {
+    let bin = env!("CARGO_BIN_EXE_dtqn");
+    let (full, killed) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let cfg = common::tiny(1_400);
+    let cfg_path = full.path().join("cfg.toml");
+    std::fs::write(&cfg_path, cfg.to_toml()).unwrap();
+    let run = |out: &std::path::Path, resume: bool| {
+        let mut cmd = Command::new(bin);
+        cmd.args(["train", "--preset", "demo", "--config"]).arg(&cfg_path).arg("--out").arg(out).arg("-q");
+        if resume {
+            cmd.arg("--resume");
+        }
+        cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+        cmd
+    };
+    let out_full = full.path().join("run");
+    let st = run(&out_full, false).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+
+    let out_killed = killed.path().join("run");
+    let mut child = run(&out_killed, false).spawn().unwrap();
+    // Kill it once a checkpoint exists and a few more evaluations have been written.
+    let t0 = Instant::now();
+    loop {
+        let rows = std::fs::read_to_string(out_killed.join("results.csv")).map(|t| t.lines().count()).unwrap_or(0);
+        if rows >= 4 || t0.elapsed() > Duration::from_secs(120) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(150));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(!out_killed.join("finished.json").exists(), "the run finished before it was killed");
+
+    let st = run(&out_killed, true).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    assert_eq!(common::results_without_hours(&out_full), common::results_without_hours(&out_killed));
+    assert_eq!(
+        std::fs::read_to_string(out_full.join("losses.csv")).unwrap(),
+        std::fs::read_to_string(out_killed.join("losses.csv")).unwrap()
+    );
+    // Resuming a finished run does nothing and succeeds.
+    let before = std::fs::read_to_string(out_killed.join("results.csv")).unwrap();
+    let st = run(&out_killed, true).output().unwrap();
+    assert!(st.status.success());
+    assert_eq!(before, std::fs::read_to_string(out_killed.join("results.csv")).unwrap());
+}
