@@ -111,7 +111,8 @@ pub enum SchemaError {
 /// Reads every row of a CSV file written with this schema.
 pub fn read_csv<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, SchemaError> {
     let p = path.display().to_string();
-    let mut reader = csv::Reader::from_path(path).map_err(|source| SchemaError::Csv { path: p.clone(), source })?;
+    let mut reader = csv::Reader::from_path(path)
+        .map_err(|source| SchemaError::Csv { path: p.clone(), source })?;
     reader
         .deserialize()
         .collect::<Result<Vec<T>, _>>()

@@ -61,10 +61,14 @@ impl Replayer {
                 let n = episode["num_actions"].as_u64().unwrap_or(10) as usize;
                 Replayer::Cards(MemoryCards::new(n / 2)?)
             }
-            "heavenhell_3" => {
-                Replayer::Pomdp(PomdpEnv::new("heavenhell", Arc::new(parse_pomdp(HEAVENHELL_3).map_err(EnvError::from)?)))
-            }
-            "hallway" => Replayer::Pomdp(PomdpEnv::new("hallway", Arc::new(parse_pomdp(HALLWAY).map_err(EnvError::from)?))),
+            "heavenhell_3" => Replayer::Pomdp(PomdpEnv::new(
+                "heavenhell",
+                Arc::new(parse_pomdp(HEAVENHELL_3).map_err(EnvError::from)?),
+            )),
+            "hallway" => Replayer::Pomdp(PomdpEnv::new(
+                "hallway",
+                Arc::new(parse_pomdp(HALLWAY).map_err(EnvError::from)?),
+            )),
             other => return Err(ConformanceError::UnknownEnv(other.into())),
         })
     }
@@ -93,7 +97,8 @@ impl Replayer {
             Replayer::Pomdp(env) => {
                 let s2 = rec["state"]["s_sampled"].as_u64().ok_or("state.s_sampled missing")?;
                 let o = rec["obs"].as_u64().ok_or("obs is not an integer")?;
-                let step = env.step_with(action, s2 as usize, o as usize).map_err(|e| e.to_string())?;
+                let step =
+                    env.step_with(action, s2 as usize, o as usize).map_err(|e| e.to_string())?;
                 let expect_s = rec["state"]["s"].as_i64().ok_or("state.s missing")?;
                 let got_s = env.current_state().map_or(-1, |s| s as i64);
                 if expect_s != got_s {
@@ -152,7 +157,11 @@ pub fn replay_episode(episode: &Value) -> Result<(), String> {
             ("terminal", rec["terminal"].clone(), Value::from(step.terminated)),
             ("truncated", rec["truncated"].clone(), Value::from(step.truncated)),
             ("done", rec["done"].clone(), Value::from(step.done())),
-            ("info_success", rec["info_success"].clone(), step.success.map_or(Value::Null, Value::from)),
+            (
+                "info_success",
+                rec["info_success"].clone(),
+                step.success.map_or(Value::Null, Value::from),
+            ),
             ("success", rec["success"].clone(), Value::from(env.success_event(&step))),
         ];
         for (field, e, g) in checks {
@@ -176,8 +185,11 @@ pub fn replay_episode(episode: &Value) -> Result<(), String> {
         return Err(format!("summary.return: expected {exp_ret:?}, got {ret:?}"));
     }
     let success = last_info == Some(true) || ret > 0.0;
-    if Value::from(success) != summary["dtqn_success"] {
-        return Err(format!("summary.dtqn_success: expected {}, got {success}", summary["dtqn_success"]));
+    if summary["dtqn_success"].as_bool() != Some(success) {
+        return Err(format!(
+            "summary.dtqn_success: expected {}, got {success}",
+            summary["dtqn_success"]
+        ));
     }
     if summary["length"].as_u64() != Some(steps.len() as u64) {
         return Err("summary.length differs from the number of steps".into());

@@ -43,7 +43,11 @@ impl CueCorridor {
         }
         Ok(Self {
             spec: EnvSpec {
-                name: if delay == 3 { "cue-corridor".into() } else { format!("cue-corridor-{delay}") },
+                name: if delay == 3 {
+                    "cue-corridor".into()
+                } else {
+                    format!("cue-corridor-{delay}")
+                },
                 observation: ObservationSpec::Discrete { n: 4 },
                 n_actions: 2,
                 max_episode_steps: None,

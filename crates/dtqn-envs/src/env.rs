@@ -203,11 +203,7 @@ impl<E: Environment + ?Sized> Environment for Box<E> {
 
 /// Checks `action` against `n_actions`.
 pub(crate) fn check_action(action: usize, n_actions: usize) -> Result<(), EnvError> {
-    if action < n_actions {
-        Ok(())
-    } else {
-        Err(EnvError::InvalidAction { action, n_actions })
-    }
+    if action < n_actions { Ok(()) } else { Err(EnvError::InvalidAction { action, n_actions }) }
 }
 
 /// Serialises a state struct (infallible for the plain structs used here).

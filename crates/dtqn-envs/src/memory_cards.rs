@@ -43,7 +43,11 @@ impl MemoryCards {
         let n = 2 * pairs;
         Ok(Self {
             spec: EnvSpec {
-                name: if pairs == 5 { "memory-cards".into() } else { format!("memory-cards-{pairs}") },
+                name: if pairs == 5 {
+                    "memory-cards".into()
+                } else {
+                    format!("memory-cards-{pairs}")
+                },
                 observation: ObservationSpec::MultiDiscrete { nvec: vec![pairs as u32 + 2; n] },
                 n_actions: n,
                 max_episode_steps: None,

@@ -88,8 +88,11 @@ fn find(name: &str) -> Option<&'static Entry> {
     })
 }
 
+/// A built environment with its default time limit.
+type Built = (Box<dyn Environment>, Option<u32>);
+
 /// Parameterised names: `memory-cards-N` (N pairs) and `cue-corridor-N` (N blank steps).
-fn parameterised(name: &str) -> Option<Result<(Box<dyn Environment>, Option<u32>), EnvError>> {
+fn parameterised(name: &str) -> Option<Result<Built, EnvError>> {
     let lower = name.to_ascii_lowercase();
     let (prefix, n) = lower.rsplit_once('-')?;
     let n: u32 = n.parse().ok()?;
@@ -150,7 +153,10 @@ mod tests {
                 assert_eq!(env.spec(), &info.spec);
             }
         }
-        assert_eq!(make_env(&EnvConfig::new("Memory-5-v0")).unwrap().spec().max_episode_steps, Some(50));
+        assert_eq!(
+            make_env(&EnvConfig::new("Memory-5-v0")).unwrap().spec().max_episode_steps,
+            Some(50)
+        );
         assert_eq!(make_env(&EnvConfig::new("heavenhell")).unwrap().spec().max_episode_steps, None);
         let cards = make_env(&EnvConfig::new("memory-cards-3")).unwrap();
         assert_eq!(cards.spec().n_actions, 6);

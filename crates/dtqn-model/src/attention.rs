@@ -22,7 +22,10 @@ pub struct CausalSelfAttention {
 impl CausalSelfAttention {
     /// Attention of width `d` with `n_heads` heads (`d % n_heads == 0`).
     pub fn new(d: usize, n_heads: usize, rng: &mut ParamRng, device: &Device) -> Self {
-        assert!(n_heads > 0 && d % n_heads == 0, "d_model {d} is not divisible by {n_heads} heads");
+        assert!(
+            n_heads > 0 && d.is_multiple_of(n_heads),
+            "d_model {d} is not divisible by {n_heads} heads"
+        );
         Self {
             in_proj: init::linear(rng, d, 3 * d, true, device),
             out_proj: init::linear(rng, d, d, true, device),
@@ -36,13 +39,13 @@ impl CausalSelfAttention {
         let h = self.n_heads;
         let dh = d / h;
         let qkv = self.in_proj.forward(x);
-        let split = |i: usize| {
-            qkv.clone().narrow(2, i * d, d).reshape([b, l, h, dh]).swap_dims(1, 2)
-        };
+        let split =
+            |i: usize| qkv.clone().narrow(2, i * d, d).reshape([b, l, h, dh]).swap_dims(1, 2);
         let (q, k, v) = (split(0), split(1), split(2));
         let scores = q.matmul(k.transpose()).div_scalar((dh as f32).sqrt());
         let mask: Tensor<2, Bool> = Tensor::tril_mask([l, l], 0, &scores.device());
-        let scores = scores.mask_fill(mask.reshape([1, 1, l, l]).expand([b, h, l, l]), f32::NEG_INFINITY);
+        let scores =
+            scores.mask_fill(mask.reshape([1, 1, l, l]).expand([b, h, l, l]), f32::NEG_INFINITY);
         let weights = softmax(scores, 3);
         let ctx = weights.clone().matmul(v).swap_dims(1, 2).reshape([b, l, d]);
         (self.out_proj.forward(ctx), with_weights.then_some(weights))

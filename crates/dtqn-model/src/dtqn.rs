@@ -105,11 +105,20 @@ pub struct Dtqn {
 impl DtqnConfig {
     /// Checks the sizes.
     pub fn validate(&self) -> Result<(), String> {
-        if self.d_model == 0 || self.n_heads == 0 || self.n_layers == 0 || self.obs_embed_per_dim == 0 {
-            return Err("d_model, n_heads, n_layers and obs_embed_per_dim must be at least 1".into());
+        if self.d_model == 0
+            || self.n_heads == 0
+            || self.n_layers == 0
+            || self.obs_embed_per_dim == 0
+        {
+            return Err(
+                "d_model, n_heads, n_layers and obs_embed_per_dim must be at least 1".into()
+            );
         }
-        if self.d_model % self.n_heads != 0 {
-            return Err(format!("d_model {} is not divisible by n_heads {}", self.d_model, self.n_heads));
+        if !self.d_model.is_multiple_of(self.n_heads) {
+            return Err(format!(
+                "d_model {} is not divisible by n_heads {}",
+                self.d_model, self.n_heads
+            ));
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return Err(format!("dropout {} is not in [0, 1)", self.dropout));
@@ -134,7 +143,9 @@ impl QNetworkConfig for DtqnConfig {
         );
         let position = PositionEncoding::new(self.position, spec.context_len, d, device);
         let layers = (0..self.n_layers)
-            .map(|_| TransformerLayer::new(d, self.n_heads, self.dropout, self.layer_order, rng, device))
+            .map(|_| {
+                TransformerLayer::new(d, self.n_heads, self.dropout, self.layer_order, rng, device)
+            })
             .collect();
         let mut gate = |bias: f32| match self.gate {
             GateKind::Residual => Gate::residual(),
@@ -164,7 +175,11 @@ impl QNetworkConfig for DtqnConfig {
 impl Dtqn {
     fn run(&self, obs: Tensor<3>, with_weights: bool) -> (Tensor<3>, Vec<Tensor<4>>) {
         let [_, l, _] = obs.dims();
-        assert!(l <= self.context_len, "history of {l} exceeds the context length {}", self.context_len);
+        assert!(
+            l <= self.context_len,
+            "history of {l} exceeds the context length {}",
+            self.context_len
+        );
         let mut x = self.dropout.forward(self.position.forward(self.embedding.forward(obs)));
         let mut weights = Vec::new();
         for (i, layer) in self.layers.iter().enumerate() {

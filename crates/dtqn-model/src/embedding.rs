@@ -44,7 +44,9 @@ impl ObservationEmbedding {
                 let proj = init::linear(rng, obs_dim * per_feature, d_model, true, device);
                 Self::Discrete(DiscreteEmbedding { table, proj })
             }
-            ObsKind::Continuous => Self::Continuous(init::linear(rng, obs_dim, d_model, true, device)),
+            ObsKind::Continuous => {
+                Self::Continuous(init::linear(rng, obs_dim, d_model, true, device))
+            }
         }
     }
 

@@ -6,7 +6,7 @@
 //! on every backend and independent of burn's lazy initialisation order.
 
 use burn::module::Param;
-use burn::nn::{Linear, Embedding};
+use burn::nn::{Embedding, Linear};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand::SeedableRng;
@@ -38,13 +38,24 @@ pub fn normal(rng: &mut ParamRng, n: usize, std: f64) -> Vec<f32> {
 }
 
 /// A `[rows, cols]` float tensor from N(0, std²).
-pub fn normal_tensor(rng: &mut ParamRng, shape: [usize; 2], std: f64, device: &Device) -> Tensor<2> {
+pub fn normal_tensor(
+    rng: &mut ParamRng,
+    shape: [usize; 2],
+    std: f64,
+    device: &Device,
+) -> Tensor<2> {
     Tensor::from_data(TensorData::new(normal(rng, shape[0] * shape[1], std), shape), device)
 }
 
 /// A `Linear(d_in → d_out)` with N(0, 0.02²) weights and a zero bias (burn stores the weight
 /// as `[d_in, d_out]`, the transpose of PyTorch's).
-pub fn linear(rng: &mut ParamRng, d_in: usize, d_out: usize, bias: bool, device: &Device) -> Linear {
+pub fn linear(
+    rng: &mut ParamRng,
+    d_in: usize,
+    d_out: usize,
+    bias: bool,
+    device: &Device,
+) -> Linear {
     Linear {
         weight: Param::from_tensor(normal_tensor(rng, [d_in, d_out], INIT_STD, device)),
         bias: bias.then(|| Param::from_tensor(Tensor::zeros([d_out], device))),

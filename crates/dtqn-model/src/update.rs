@@ -122,17 +122,37 @@ impl ModuleVisitor for ParamList {
 /// Scales all gradients so that their global L2 norm is at most `max_norm` (PyTorch's
 /// `clip_grad_norm_`: coefficient `max_norm / (norm + 1e-6)`, capped at 1). Returns the norm
 /// before clipping. burn's own `GradientClipping::Norm` clips each parameter separately.
-pub fn clip_global_norm<M: Module>(grads: &mut GradientsParams, module: &M, max_norm: Option<f32>) -> f64 {
+pub fn clip_global_norm<M: Module>(
+    grads: &mut GradientsParams,
+    module: &M,
+    max_norm: Option<f32>,
+) -> f64 {
     let mut list = ParamList(Vec::new());
     module.visit(&mut list);
     let mut sq: Option<Tensor<1>> = None;
     macro_rules! each_rank {
         ($id:expr, $rank:expr, |$g:ident| $body:expr) => {
             match $rank {
-                1 => if let Some($g) = grads.get::<1>($id) { $body }
-                2 => if let Some($g) = grads.get::<2>($id) { $body }
-                3 => if let Some($g) = grads.get::<3>($id) { $body }
-                4 => if let Some($g) = grads.get::<4>($id) { $body }
+                1 => {
+                    if let Some($g) = grads.get::<1>($id) {
+                        $body
+                    }
+                }
+                2 => {
+                    if let Some($g) = grads.get::<2>($id) {
+                        $body
+                    }
+                }
+                3 => {
+                    if let Some($g) = grads.get::<3>($id) {
+                        $body
+                    }
+                }
+                4 => {
+                    if let Some($g) = grads.get::<4>($id) {
+                        $body
+                    }
+                }
                 r => panic!("parameters of rank {r} are not supported"),
             }
         };
@@ -154,10 +174,26 @@ pub fn clip_global_norm<M: Module>(grads: &mut GradientsParams, module: &M, max_
             let coef = coef as f32;
             for &(id, rank) in &list.0 {
                 match rank {
-                    1 => if let Some(g) = grads.remove::<1>(id) { grads.register(id, g.mul_scalar(coef)) }
-                    2 => if let Some(g) = grads.remove::<2>(id) { grads.register(id, g.mul_scalar(coef)) }
-                    3 => if let Some(g) = grads.remove::<3>(id) { grads.register(id, g.mul_scalar(coef)) }
-                    4 => if let Some(g) = grads.remove::<4>(id) { grads.register(id, g.mul_scalar(coef)) }
+                    1 => {
+                        if let Some(g) = grads.remove::<1>(id) {
+                            grads.register(id, g.mul_scalar(coef))
+                        }
+                    }
+                    2 => {
+                        if let Some(g) = grads.remove::<2>(id) {
+                            grads.register(id, g.mul_scalar(coef))
+                        }
+                    }
+                    3 => {
+                        if let Some(g) = grads.remove::<3>(id) {
+                            grads.register(id, g.mul_scalar(coef))
+                        }
+                    }
+                    4 => {
+                        if let Some(g) = grads.remove::<4>(id) {
+                            grads.register(id, g.mul_scalar(coef))
+                        }
+                    }
                     _ => {}
                 }
             }

@@ -5,7 +5,12 @@ use dtqn_model::position::PositionKind;
 use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetwork, QNetworkConfig};
 
 fn gridverse_spec() -> InputSpec {
-    InputSpec { obs_dim: 6, obs_kind: ObsKind::Discrete { vocab_size: 23 }, n_actions: 6, context_len: 50 }
+    InputSpec {
+        obs_dim: 6,
+        obs_kind: ObsKind::Discrete { vocab_size: 23 },
+        n_actions: 6,
+        context_len: 50,
+    }
 }
 
 fn obs(b: usize, l: usize, d: usize, seed: u32, device: &Device) -> Tensor<3> {
@@ -24,7 +29,12 @@ fn parameter_counts_match_the_reference() {
     assert_eq!(net.reference_param_count(), 431_942);
     assert_eq!(net.trainable_param_count(), 426_942);
     // HeavenHell: d_model 64, Discrete(16) observations → vocabulary 17.
-    let spec = InputSpec { obs_dim: 1, obs_kind: ObsKind::Discrete { vocab_size: 17 }, n_actions: 4, context_len: 50 };
+    let spec = InputSpec {
+        obs_dim: 1,
+        obs_kind: ObsKind::Discrete { vocab_size: 17 },
+        n_actions: 4,
+        context_len: 50,
+    };
     let cfg = DtqnConfig { d_model: 64, ..DtqnConfig::default() };
     assert_eq!(cfg.init(&spec, 1, &device).reference_param_count(), 113_428);
 }
@@ -53,7 +63,13 @@ fn q_values_for_every_position_and_causal() {
 #[test]
 fn acting_on_a_short_history_equals_the_padded_window() {
     let device = Device::flex();
-    let cfg = DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, position: PositionKind::Sinusoidal, ..DtqnConfig::default() };
+    let cfg = DtqnConfig {
+        d_model: 16,
+        n_heads: 2,
+        n_layers: 1,
+        position: PositionKind::Sinusoidal,
+        ..DtqnConfig::default()
+    };
     let spec = InputSpec { context_len: 8, ..gridverse_spec() };
     let net = cfg.init(&spec, 5, &device);
     let hist = obs(1, 3, 6, 2, &device);

@@ -9,8 +9,12 @@ use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetworkConfig};
 fn double_q_targets_use_the_policy_argmax_and_the_target_value() {
     let device = Device::flex();
     // One window of two positions, two actions.
-    let q_policy = Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0, 5.0, 0.0], [1, 2, 2]), &device);
-    let q_target = Tensor::<3>::from_data(TensorData::new(vec![10.0f32, 20.0, 30.0, 40.0], [1, 2, 2]), &device);
+    let q_policy =
+        Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0, 5.0, 0.0], [1, 2, 2]), &device);
+    let q_target = Tensor::<3>::from_data(
+        TensorData::new(vec![10.0f32, 20.0, 30.0, 40.0], [1, 2, 2]),
+        &device,
+    );
     let r = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, -1.0], [1, 2]), &device);
     let d = Tensor::<2>::from_data(TensorData::new(vec![0.0f32, 1.0], [1, 2]), &device);
     let y = double_q_targets(q_policy, q_target, r, d, 0.5);
@@ -22,7 +26,12 @@ fn double_q_targets_use_the_policy_argmax_and_the_target_value() {
 fn repeated_updates_on_one_batch_reduce_the_loss() {
     let device = Device::flex();
     let ad = device.clone().autodiff();
-    let spec = InputSpec { obs_dim: 1, obs_kind: ObsKind::Discrete { vocab_size: 6 }, n_actions: 2, context_len: 4 };
+    let spec = InputSpec {
+        obs_dim: 1,
+        obs_kind: ObsKind::Discrete { vocab_size: 6 },
+        n_actions: 2,
+        context_len: 4,
+    };
     let cfg = DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
     let mut policy = cfg.init(&spec, 1, &ad);
     let target = cfg.init(&spec, 1, &device);
@@ -30,11 +39,24 @@ fn repeated_updates_on_one_batch_reduce_the_loss() {
     let (b, k) = (4, 4);
     let obs: Vec<f32> = (0..b * k).map(|i| (i % 5) as f32).collect();
     let batch = TdBatch::from_vecs(
-        b, k, 1, obs.clone(), obs, (0..b * k).map(|i| (i % 2) as i64).collect(),
+        b,
+        k,
+        1,
+        obs.clone(),
+        obs,
+        (0..b * k).map(|i| (i % 2) as i64).collect(),
         (0..b * k).map(|i| if i % 3 == 0 { 1.0 } else { 0.0 }).collect(),
-        vec![1.0; b * k], vec![true; b * k], &device,
+        vec![1.0; b * k],
+        vec![true; b * k],
+        &device,
     );
-    let config = UpdateConfig { gamma: 0.99, lr: 1e-2, max_grad_norm: Some(1.0), loss_positions: LossPositions::All, mask_padding: false };
+    let config = UpdateConfig {
+        gamma: 0.99,
+        lr: 1e-2,
+        max_grad_norm: Some(1.0),
+        loss_positions: LossPositions::All,
+        mask_padding: false,
+    };
     let mut losses = Vec::new();
     for _ in 0..60 {
         let (p, stats) = td_update(policy, &target, &mut optim, &batch, &config);
@@ -52,11 +74,19 @@ fn global_norm_clipping_scales_all_gradients_together() {
     use dtqn_model::update::clip_global_norm;
     let ad = Device::flex().autodiff();
     let lin = dtqn_model::init::linear(&mut dtqn_model::init::param_rng(1), 3, 2, true, &ad);
-    let x = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, -2.0, 3.0, 0.5, 0.0, -1.0], [2, 3]), &ad);
+    let x = Tensor::<2>::from_data(
+        TensorData::new(vec![1.0f32, -2.0, 3.0, 0.5, 0.0, -1.0], [2, 3]),
+        &ad,
+    );
     let loss = lin.forward(x).square().sum().mul_scalar(100.0);
     let mut grads = GradientsParams::from_grads(loss.backward(), &lin);
     let w = grads.get::<2>(lin.weight.id).unwrap().into_data().try_to_vec::<f32>().unwrap();
-    let b = grads.get::<1>(lin.bias.as_ref().unwrap().id).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let b = grads
+        .get::<1>(lin.bias.as_ref().unwrap().id)
+        .unwrap()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
     let manual = w.iter().chain(&b).map(|&g| f64::from(g) * f64::from(g)).sum::<f64>().sqrt();
     let norm = clip_global_norm(&mut grads, &lin, Some(0.5));
     assert!((norm - manual).abs() < 1e-3 * manual, "{norm} vs {manual}");

@@ -31,7 +31,17 @@ struct RefAgent {
 impl RefAgent {
     fn new(k: usize, pad: Vec<f32>) -> Self {
         let d = pad.len();
-        Self { k, d, pad, obs: vec![], next_obs: vec![], action: vec![], reward: vec![], done: vec![], t: 0 }
+        Self {
+            k,
+            d,
+            pad,
+            obs: vec![],
+            next_obs: vec![],
+            action: vec![],
+            reward: vec![],
+            done: vec![],
+            t: 0,
+        }
     }
 
     fn start(&mut self, first: Vec<f32>, pad_action: i64) {

@@ -77,19 +77,22 @@ pub fn save(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
     let payload = postcard::to_stdvec(snapshot).context("encoding the checkpoint")?;
     let tmp = path.with_extension("tmp");
     {
-        let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        let mut f =
+            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
         f.write_all(MAGIC)?;
         f.write_all(&crc32fast::hash(&payload).to_le_bytes())?;
         f.write_all(&payload)?;
         f.sync_all()?;
     }
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
 /// Reads a checkpoint, rejecting files that are truncated, corrupt or not checkpoints.
 pub fn load(path: &Path) -> anyhow::Result<Snapshot> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
+    let bytes =
+        std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
     if bytes.len() < 12 || &bytes[..8] != MAGIC {
         bail!("{} is not a dtqn checkpoint", path.display());
     }

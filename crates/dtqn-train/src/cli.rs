@@ -91,7 +91,8 @@ fn resolve_train(args: &TrainArgs) -> anyhow::Result<(RunConfig, PathBuf)> {
         (None, None) => bail!("give --env NAME or --preset NAME (see `dtqn envs`, `dtqn presets`)"),
     };
     if let Some(path) = &args.config {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         cfg = cfg.overlay_toml(&text, &path.display().to_string())?;
     }
     if let Some(env) = &args.env {
@@ -122,9 +123,18 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     let progress = if args.quiet { Progress::Quiet } else { Progress::Auto };
     progress.note(&format!(
         "training {:?} on {} (seed {}, {} steps, device {}) into {}",
-        cfg.model, cfg.env.name, cfg.seed, cfg.steps, cfg.device, out.display()
+        cfg.model,
+        cfg.env.name,
+        cfg.seed,
+        cfg.steps,
+        cfg.device,
+        out.display()
     ));
-    let summary = trainer::train(&cfg, &out, &TrainOptions { resume: args.resume, progress, stop_after_step: None })?;
+    let summary = trainer::train(
+        &cfg,
+        &out,
+        &TrainOptions { resume: args.resume, progress, stop_after_step: None },
+    )?;
     if let Some(last) = summary.evaluations.last() {
         println!(
             "final: step {} mean_success_rate {:.3} mean_return {:.3} ({})",
@@ -160,7 +170,11 @@ fn cmd_presets() {
 }
 
 fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
-    let path = if args.checkpoint.is_dir() { args.checkpoint.join(files::CHECKPOINT) } else { args.checkpoint.clone() };
+    let path = if args.checkpoint.is_dir() {
+        args.checkpoint.join(files::CHECKPOINT)
+    } else {
+        args.checkpoint.clone()
+    };
     let snap = crate::checkpoint::load(&path)?;
     let mut cfg = RunConfig::from_toml(&snap.config_toml, &path.display().to_string())?;
     if let Some(d) = args.device {
@@ -172,14 +186,17 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let net = match cfg.model {
         ModelKind::Dtqn => cfg.dtqn.init(&spec, cfg.seed, &device),
     };
-    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(snap.policy)).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let net = net.try_load_record(record).map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))?;
+    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(snap.policy))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let net =
+        net.try_load_record(record).map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))?;
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
     let cap = cfg.eval.max_steps_without_limit.unwrap_or(5_000);
-    let o = evaluate(&net, env.as_mut(), episodes, cap, Some(args.seed.unwrap_or(cfg.seed)), &device)?;
+    let o =
+        evaluate(&net, env.as_mut(), episodes, cap, Some(args.seed.unwrap_or(cfg.seed)), &device)?;
     println!("checkpoint: {} (after step {})", path.display(), snap.step_done);
     println!("episodes: {episodes}");
     println!("success_rate: {:.4}", o.success_rate);

@@ -168,7 +168,8 @@ pub struct RunConfig {
 /// HeavenHell and Car Flag and 128 for the others (REFERENCE-BEHAVIOUR §1.3).
 pub fn paper_config(env_name: &str) -> anyhow::Result<RunConfig> {
     let name = canonical_name(env_name)?;
-    let d_model = if ["hallway", "heavenhell", "car-flag"].contains(&name.as_str()) { 64 } else { 128 };
+    let d_model =
+        if ["hallway", "heavenhell", "car-flag"].contains(&name.as_str()) { 64 } else { 128 };
     Ok(RunConfig {
         seed: 1,
         steps: 2_000_000,
@@ -201,7 +202,12 @@ fn demo() -> RunConfig {
     c.train.buffer_capacity = 20_000;
     c.train.lr = 3e-3;
     c.train.target_update_period = 100;
-    c.exploration = ExplorationConfig { schedule: ScheduleKind::Linear, start: 1.0, end: 0.05, duration: Some(1_500) };
+    c.exploration = ExplorationConfig {
+        schedule: ScheduleKind::Linear,
+        start: 1.0,
+        end: 0.05,
+        duration: Some(1_500),
+    };
     c.eval.period = 250;
     c.eval.episodes = 20;
     c
@@ -216,7 +222,12 @@ fn smoke_heavenhell() -> RunConfig {
     c.train.buffer_capacity = 100_000;
     c.train.lr = 1e-3;
     c.train.target_update_period = 1_000;
-    c.exploration = ExplorationConfig { schedule: ScheduleKind::Linear, start: 1.0, end: 0.05, duration: Some(20_000) };
+    c.exploration = ExplorationConfig {
+        schedule: ScheduleKind::Linear,
+        start: 1.0,
+        end: 0.05,
+        duration: Some(20_000),
+    };
     c.eval.period = 1_000;
     c.eval.max_steps_without_limit = Some(200);
     c
@@ -253,14 +264,12 @@ pub const PRESETS: &[Preset] = &[
 
 /// The preset called `name`.
 pub fn preset(name: &str) -> anyhow::Result<RunConfig> {
-    PRESETS
-        .iter()
-        .find(|p| p.name.eq_ignore_ascii_case(name))
-        .map(|p| (p.build)())
-        .ok_or_else(|| {
+    PRESETS.iter().find(|p| p.name.eq_ignore_ascii_case(name)).map(|p| (p.build)()).ok_or_else(
+        || {
             let names: Vec<&str> = PRESETS.iter().map(|p| p.name).collect();
             anyhow::anyhow!("unknown preset `{name}`; available: {}", names.join(", "))
-        })
+        },
+    )
 }
 
 fn merge(base: &mut toml::Table, over: toml::Table) {
@@ -308,22 +317,33 @@ impl RunConfig {
 
     fn validate(&self) -> anyhow::Result<()> {
         let t = &self.train;
-        let check = |ok: bool, what: &str| if ok { Ok(()) } else { Err(anyhow::anyhow!("invalid config: {what}")) };
+        let check = |ok: bool, what: &str| {
+            if ok { Ok(()) } else { Err(anyhow::anyhow!("invalid config: {what}")) }
+        };
         check(self.steps >= 1, "steps must be at least 1")?;
         check(t.batch_size >= 1, "train.batch_size must be at least 1")?;
         check(t.context_len >= 1, "train.context_len must be at least 1")?;
-        check(t.buffer_capacity >= t.batch_size, "train.buffer_capacity must be at least train.batch_size")?;
+        check(
+            t.buffer_capacity >= t.batch_size,
+            "train.buffer_capacity must be at least train.batch_size",
+        )?;
         check(t.lr > 0.0 && t.lr.is_finite(), "train.lr must be positive")?;
         check(t.adam_epsilon > 0.0, "train.adam_epsilon must be positive")?;
         check((0.0..=1.0).contains(&t.gamma), "train.gamma must be in [0, 1]")?;
         check(t.max_grad_norm > 0.0, "train.max_grad_norm must be positive")?;
         check(t.target_update_period >= 1, "train.target_update_period must be at least 1")?;
         let e = &self.exploration;
-        check((0.0..=1.0).contains(&e.start) && (0.0..=1.0).contains(&e.end), "exploration.start and end must be in [0, 1]")?;
+        check(
+            (0.0..=1.0).contains(&e.start) && (0.0..=1.0).contains(&e.end),
+            "exploration.start and end must be in [0, 1]",
+        )?;
         check(self.eval.period >= 1, "eval.period must be at least 1")?;
         check(self.eval.episodes >= 1, "eval.episodes must be at least 1")?;
         check(self.eval.running_mean_window >= 1, "eval.running_mean_window must be at least 1")?;
-        check(self.eval.max_steps_without_limit != Some(0), "eval.max_steps_without_limit must be at least 1")?;
+        check(
+            self.eval.max_steps_without_limit != Some(0),
+            "eval.max_steps_without_limit must be at least 1",
+        )?;
         check(self.checkpoint.every_evals >= 1, "checkpoint.every_evals must be at least 1")?;
         self.dtqn.validate().map_err(|e| anyhow::anyhow!("invalid config: dtqn: {e}"))?;
         Ok(())

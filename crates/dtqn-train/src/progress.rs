@@ -48,7 +48,13 @@ impl Progress {
     pub fn evaluation(self, r: &EvalRecord, epsilon: f64) {
         let line = format!(
             "step {:>8}  success {:.2} (mean {:.2})  return {:>8.3}  length {:>7.1}  eps {:.3}  {:.2} h",
-            r.step, r.success_rate, r.mean_success_rate, r.episode_return, r.episode_length, epsilon, r.hours
+            r.step,
+            r.success_rate,
+            r.mean_success_rate,
+            r.episode_return,
+            r.episode_length,
+            epsilon,
+            r.hours
         );
         match self {
             Self::Quiet => {}

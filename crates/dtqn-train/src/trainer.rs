@@ -95,7 +95,12 @@ fn to_f32(obs: &[f64]) -> Vec<f32> {
 }
 
 /// Greedy action of `net` on `history` (the last ≤ k observations, flattened).
-pub fn greedy_action<N: QNetwork>(net: &N, history: &[f32], obs_dim: usize, device: &Device) -> usize {
+pub fn greedy_action<N: QNetwork>(
+    net: &N,
+    history: &[f32],
+    obs_dim: usize,
+    device: &Device,
+) -> usize {
     let l = history.len() / obs_dim;
     let x = Tensor::<3>::from_data(TensorData::new(history.to_vec(), [1, l, obs_dim]), device);
     let (q, _) = net.act(x, net.initial_state(device));
@@ -158,7 +163,11 @@ pub fn evaluate<N: QNetwork>(
         total_len += len;
     }
     let n = episodes as f64;
-    Ok(EvalOutcome { success_rate: successes as f64 / n, mean_return: total_return / n, mean_length: total_len as f64 / n })
+    Ok(EvalOutcome {
+        success_rate: successes as f64 / n,
+        mean_return: total_return / n,
+        mean_length: total_len as f64 / n,
+    })
 }
 
 struct Loop<N: QNetwork> {
@@ -238,7 +247,8 @@ impl<N: QNetwork> Loop<N> {
             &self.device,
         );
         let policy = self.policy.clone();
-        let (policy, stats) = td_update(policy, &self.target, &mut self.optimizer, &batch, &self.update_cfg);
+        let (policy, stats) =
+            td_update(policy, &self.target, &mut self.optimizer, &batch, &self.update_cfg);
         self.policy = policy;
         let s = &mut self.loss_sums;
         s.updates += 1;
@@ -271,7 +281,14 @@ impl<N: QNetwork> Loop<N> {
         self.eval_env_seeded = true;
         let plain = self.policy.valid();
         let cap = self.cfg.eval.max_steps_without_limit.expect("resolved");
-        let outcome = evaluate(&plain, self.eval_env.as_mut(), self.cfg.eval.episodes, cap, seed, &self.device)?;
+        let outcome = evaluate(
+            &plain,
+            self.eval_env.as_mut(),
+            self.cfg.eval.episodes,
+            cap,
+            seed,
+            &self.device,
+        )?;
         let hours = self.hours();
         let [ms, mr, ml] = &mut self.eval_means;
         let record = EvalRecord {
@@ -310,7 +327,9 @@ impl<N: QNetwork> Loop<N> {
     }
 
     fn snapshot(&self, step_done: u64) -> anyhow::Result<Snapshot> {
-        let bytes = |m: N| m.into_record().into_bytes().map(|b| b.to_vec()).map_err(|e| anyhow::anyhow!("{e:?}"));
+        let bytes = |m: N| {
+            m.into_record().into_bytes().map(|b| b.to_vec()).map_err(|e| anyhow::anyhow!("{e:?}"))
+        };
         Ok(Snapshot {
             config_toml: self.cfg.to_toml(),
             step_done,
@@ -334,7 +353,8 @@ impl<N: QNetwork> Loop<N> {
 }
 
 fn load_module<N: Module>(module: N, bytes: Vec<u8>) -> anyhow::Result<N> {
-    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))?;
+    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+        .map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))?;
     module.try_load_record(record).map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))
 }
 
@@ -371,7 +391,10 @@ fn train_with<C: QNetworkConfig>(
             return Ok(TrainSummary { evaluations: read_rows(out)?, already_finished: true });
         }
         if config_path.exists() {
-            let stored = RunConfig::from_toml(&std::fs::read_to_string(&config_path)?, &config_path.display().to_string())?;
+            let stored = RunConfig::from_toml(
+                &std::fs::read_to_string(&config_path)?,
+                &config_path.display().to_string(),
+            )?;
             if stored != cfg {
                 bail!(
                     "{} was started with a different configuration; resume with the same command (see {})",
@@ -415,7 +438,9 @@ fn train_with<C: QNetworkConfig>(
         env,
         eval_env,
         eval_env_seeded: false,
-        explore_rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(1)),
+        explore_rng: rand_chacha::ChaCha8Rng::seed_from_u64(
+            seed.wrapping_mul(0x9E37_79B9).wrapping_add(1),
+        ),
         replay_rng: ReplayRng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(2)),
         epsilon: Epsilon::new(
             cfg.exploration.schedule,
@@ -448,10 +473,14 @@ fn train_with<C: QNetworkConfig>(
             .optimizer
             .from_bytes(burn::tensor::Bytes::from_bytes_vec(snap.optimizer))
             .map_err(|e| anyhow::anyhow!("checkpoint optimizer: {e:?}"))?;
-        let parse = |s: &str| serde_json::from_str::<serde_json::Value>(s).context("checkpoint environment state");
+        let parse = |s: &str| {
+            serde_json::from_str::<serde_json::Value>(s).context("checkpoint environment state")
+        };
         lp.env.load_state(&parse(&snap.env_state)?)?;
         lp.eval_env.load_state(&parse(&snap.eval_env_state)?)?;
-        if snap.replay.context_len() != lp.cfg.train.context_len || snap.replay.obs_dim() != lp.obs_dim {
+        if snap.replay.context_len() != lp.cfg.train.context_len
+            || snap.replay.obs_dim() != lp.obs_dim
+        {
             bail!("checkpoint replay buffer does not fit the configuration");
         }
         lp.replay = snap.replay;
@@ -521,7 +550,8 @@ fn train_with<C: QNetworkConfig>(
             return Ok(TrainSummary { evaluations: read_rows(out)?, already_finished: false });
         }
         if step % 16 == 0 {
-            let rate = (step + 1 - first_step) as f64 / loop_start.elapsed().as_secs_f64().max(1e-9);
+            let rate =
+                (step + 1 - first_step) as f64 / loop_start.elapsed().as_secs_f64().max(1e-9);
             bar.train_status(step + 1, rate, lp.epsilon.value());
         }
     }

@@ -25,15 +25,30 @@ fn unknown_names_and_bad_values_are_errors() {
     let out = out.to_str().unwrap();
     assert_error(&["train", "--env", "nope", "--out", out], "unknown environment `nope`");
     assert_error(&["train", "--preset", "nope", "--out", out], "unknown preset `nope`");
-    assert_error(&["train", "--env", "heavenhell", "--model", "lstm", "--out", out], "unknown model `lstm`");
+    assert_error(
+        &["train", "--env", "heavenhell", "--model", "lstm", "--out", out],
+        "unknown model `lstm`",
+    );
     assert_error(&["train", "--out", out], "give --env NAME or --preset NAME");
-    assert_error(&["train", "--env", "heavenhell", "--steps", "0", "--out", out], "steps must be at least 1");
-    assert_error(&["train", "--env", "heavenhell", "--config", "/no/such.toml", "--out", out], "/no/such.toml");
+    assert_error(
+        &["train", "--env", "heavenhell", "--steps", "0", "--out", out],
+        "steps must be at least 1",
+    );
+    assert_error(
+        &["train", "--env", "heavenhell", "--config", "/no/such.toml", "--out", out],
+        "/no/such.toml",
+    );
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "[train]\nlr = \"fast\"\n").unwrap();
-    assert_error(&["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out], "bad.toml");
+    assert_error(
+        &["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out],
+        "bad.toml",
+    );
     std::fs::write(&bad, "[trian]\nlr = 0.1\n").unwrap();
-    assert_error(&["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out], "trian");
+    assert_error(
+        &["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out],
+        "trian",
+    );
     assert_error(&["train", "--env", "heavenhell", "--device", "tpu", "--out", out], "tpu");
     assert!(!std::path::Path::new(out).join("results.csv").exists());
 }
@@ -53,7 +68,14 @@ fn corrupt_checkpoints_are_rejected() {
 fn envs_lists_every_domain() {
     let (ok, out, _) = dtqn(&["envs"]);
     assert!(ok);
-    for name in ["memory-cards", "heavenhell", "hallway", "cue-corridor", "Memory-5-v0", "MultiDiscrete([7; 10])"] {
+    for name in [
+        "memory-cards",
+        "heavenhell",
+        "hallway",
+        "cue-corridor",
+        "Memory-5-v0",
+        "MultiDiscrete([7; 10])",
+    ] {
         assert!(out.contains(name), "{out}");
     }
 }
@@ -69,7 +91,8 @@ fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
         "steps = 30\n[dtqn]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\nprefill_steps = 100\ncontext_len = 4\n[eval]\nperiod = 10\nepisodes = 3\n",
     )
     .unwrap();
-    let args = ["train", "--env", "cue-corridor", "--config", cfg.to_str().unwrap(), "--out", out_s, "-q"];
+    let args =
+        ["train", "--env", "cue-corridor", "--config", cfg.to_str().unwrap(), "--out", out_s, "-q"];
     let (ok, stdout, err) = dtqn(&args);
     assert!(ok, "{err}");
     assert!(stdout.contains("results.csv"), "{stdout}");

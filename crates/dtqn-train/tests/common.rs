@@ -17,7 +17,12 @@ pub fn tiny(steps: u64) -> RunConfig {
     c.train.buffer_capacity = 10_000;
     c.train.lr = 3e-3;
     c.train.target_update_period = 100;
-    c.exploration = ExplorationConfig { schedule: ScheduleKind::Linear, start: 1.0, end: 0.05, duration: Some(800) };
+    c.exploration = ExplorationConfig {
+        schedule: ScheduleKind::Linear,
+        start: 1.0,
+        end: 0.05,
+        duration: Some(800),
+    };
     c.eval.period = 200;
     c.eval.episodes = 20;
     c
@@ -30,6 +35,12 @@ pub fn results_without_hours(dir: &std::path::Path) -> Vec<Vec<String>> {
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let hours = header.iter().position(|h| *h == "hours").unwrap();
     text.lines()
-        .map(|l| l.split(',').enumerate().filter(|(i, _)| *i != hours).map(|(_, v)| v.to_string()).collect())
+        .map(|l| {
+            l.split(',')
+                .enumerate()
+                .filter(|(i, _)| *i != hours)
+                .map(|(_, v)| v.to_string())
+                .collect()
+        })
         .collect()
 }

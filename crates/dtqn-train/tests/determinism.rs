@@ -14,7 +14,8 @@ fn quiet() -> TrainOptions {
 
 #[test]
 fn same_seed_same_results_other_seed_other_results() {
-    let (a, b, c) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (a, b, c) =
+        (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let cfg = common::tiny(600);
     train(&cfg, a.path(), &quiet()).unwrap();
     train(&cfg, b.path(), &quiet()).unwrap();
@@ -41,7 +42,10 @@ fn resumed_run_equals_uninterrupted_run_in_process() {
     assert_eq!(rows.lines().count(), 4, "header + steps 0, 200, 400");
     let resume = TrainOptions { resume: true, ..quiet() };
     train(&cfg, part.path(), &resume).unwrap();
-    assert_eq!(common::results_without_hours(full.path()), common::results_without_hours(part.path()));
+    assert_eq!(
+        common::results_without_hours(full.path()),
+        common::results_without_hours(part.path())
+    );
     assert_eq!(
         std::fs::read_to_string(full.path().join("losses.csv")).unwrap(),
         std::fs::read_to_string(part.path().join("losses.csv")).unwrap()
@@ -57,7 +61,11 @@ fn sigkill_then_resume_equals_uninterrupted() {
     std::fs::write(&cfg_path, cfg.to_toml()).unwrap();
     let run = |out: &std::path::Path, resume: bool| {
         let mut cmd = Command::new(bin);
-        cmd.args(["train", "--preset", "demo", "--config"]).arg(&cfg_path).arg("--out").arg(out).arg("-q");
+        cmd.args(["train", "--preset", "demo", "--config"])
+            .arg(&cfg_path)
+            .arg("--out")
+            .arg(out)
+            .arg("-q");
         if resume {
             cmd.arg("--resume");
         }
@@ -73,7 +81,9 @@ fn sigkill_then_resume_equals_uninterrupted() {
     // Kill it once a checkpoint exists and a few more evaluations have been written.
     let t0 = Instant::now();
     loop {
-        let rows = std::fs::read_to_string(out_killed.join("results.csv")).map(|t| t.lines().count()).unwrap_or(0);
+        let rows = std::fs::read_to_string(out_killed.join("results.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
         if rows >= 4 || t0.elapsed() > Duration::from_secs(120) {
             break;
         }
@@ -86,7 +96,10 @@ fn sigkill_then_resume_equals_uninterrupted() {
 
     let st = run(&out_killed, true).output().unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    assert_eq!(common::results_without_hours(&out_full), common::results_without_hours(&out_killed));
+    assert_eq!(
+        common::results_without_hours(&out_full),
+        common::results_without_hours(&out_killed)
+    );
     assert_eq!(
         std::fs::read_to_string(out_full.join("losses.csv")).unwrap(),
         std::fs::read_to_string(out_killed.join("losses.csv")).unwrap()

@@ -14,7 +14,12 @@ fn dtqn_solves_the_cue_corridor() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = common::tiny(2_000);
     cfg.eval.episodes = 50;
-    let s = train(&cfg, dir.path(), &TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() }).unwrap();
+    let s = train(
+        &cfg,
+        dir.path(),
+        &TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() },
+    )
+    .unwrap();
     let last = s.evaluations.last().unwrap();
     assert!(last.success_rate >= 0.9, "final success {} ({:?})", last.success_rate, s.evaluations);
     assert!(dir.path().join("finished.json").exists());
@@ -26,7 +31,12 @@ fn memoryless_agent_stays_at_chance_level() {
     let mut cfg = common::tiny(2_000);
     cfg.train.context_len = 1; // DQN-style: one observation, no memory
     cfg.eval.episodes = 50;
-    let s = train(&cfg, dir.path(), &TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() }).unwrap();
+    let s = train(
+        &cfg,
+        dir.path(),
+        &TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() },
+    )
+    .unwrap();
     for r in &s.evaluations {
         // 50 episodes at p = 0.5: 0.72 is more than 3 standard deviations above chance.
         assert!(r.success_rate <= 0.72, "step {}: {}", r.step, r.success_rate);

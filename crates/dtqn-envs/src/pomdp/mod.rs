@@ -95,7 +95,11 @@ impl PomdpEnv {
         self.step_inner(action, Some((s2, o)))
     }
 
-    fn step_inner(&mut self, action: usize, forced: Option<(usize, usize)>) -> Result<Step, EnvError> {
+    fn step_inner(
+        &mut self,
+        action: usize,
+        forced: Option<(usize, usize)>,
+    ) -> Result<Step, EnvError> {
         check_action(action, self.spec.n_actions)?;
         let Some(s) = self.state.s else { return Err(EnvError::NeedsReset) };
         let m = &self.model;
@@ -212,7 +216,8 @@ mod tests {
         let bad = "states: 2\nactions: 1\nobservations: 1\nT: 0 : 0\n0.5 0.2\nT: 0 : 1\n0 1\nO: *\n1\n1\n";
         let err = parse_pomdp(bad).unwrap_err();
         assert_eq!(err.line, 4, "{err}");
-        let err = parse_pomdp("states: 2\nactions: 1\nobservations: 1\nT: 7 : 0 : 0 1\n").unwrap_err();
+        let err =
+            parse_pomdp("states: 2\nactions: 1\nobservations: 1\nT: 7 : 0 : 0 1\n").unwrap_err();
         assert_eq!(err.line, 4);
         assert!(err.message.contains("unknown action"), "{err}");
     }

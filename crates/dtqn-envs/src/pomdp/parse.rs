@@ -167,10 +167,7 @@ impl Lexer {
     }
 
     fn line(&self) -> usize {
-        self.toks
-            .get(self.pos)
-            .or_else(|| self.toks.last())
-            .map_or(1, |(_, l)| *l)
+        self.toks.get(self.pos).or_else(|| self.toks.last()).map_or(1, |(_, l)| *l)
     }
 
     fn err<T>(&self, message: impl Into<String>) -> Result<T, ParseError> {
@@ -223,7 +220,14 @@ impl Lexer {
         match (self.peek(), self.peek_at(1)) {
             (Some(Tok::Word(w)), Some(Tok::Colon)) => matches!(
                 w.as_str(),
-                "discount" | "values" | "states" | "actions" | "observations" | "start" | "T" | "O"
+                "discount"
+                    | "values"
+                    | "states"
+                    | "actions"
+                    | "observations"
+                    | "start"
+                    | "T"
+                    | "O"
                     | "R"
             ),
             (Some(Tok::Word(w)), Some(Tok::Word(w2))) => {
@@ -290,7 +294,8 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
     while lx.peek().is_some() {
         let line = lx.line();
         let key = lx.word()?;
-        if key == "start" && matches!(lx.peek(), Some(Tok::Word(w)) if w == "include" || w == "exclude")
+        if key == "start"
+            && matches!(lx.peek(), Some(Tok::Word(w)) if w == "include" || w == "exclude")
         {
             let mode = lx.word()?;
             lx.colon()?;
@@ -360,7 +365,9 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
             }
             "T" | "O" | "R" => {
                 let (Some(st), Some(ac), Some(ob)) = (&states, &actions, &observations) else {
-                    return lx.err("`T`/`O`/`R` entries need `states`, `actions` and `observations` first");
+                    return lx.err(
+                        "`T`/`O`/`R` entries need `states`, `actions` and `observations` first",
+                    );
                 };
                 let (n, na, m) = (st.len(), ac.len(), ob.len());
                 if !tables_ready {
@@ -389,7 +396,9 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
                                 }
                                 "identity" => {
                                     lx.word()?;
-                                    (0..n * n).map(|i| f64::from(u8::from(i / n == i % n))).collect()
+                                    (0..n * n)
+                                        .map(|i| f64::from(u8::from(i / n == i % n)))
+                                        .collect()
                                 }
                                 _ => numbers(&mut lx, n * n)?,
                             };
@@ -448,7 +457,8 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
                     }
                     "O" => {
                         if !lx.eat_colon() {
-                            let mat: Vec<f64> = if matches!(lx.peek(), Some(Tok::Word(w)) if w == "uniform") {
+                            let mat: Vec<f64> = if matches!(lx.peek(), Some(Tok::Word(w)) if w == "uniform")
+                            {
                                 lx.word()?;
                                 vec![1.0 / m as f64; n * m]
                             } else {
@@ -465,7 +475,8 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
                         let w = lx.word()?;
                         let s2_idx = resolve(&lx, &w, st, "state")?;
                         if !lx.eat_colon() {
-                            let row: Vec<f64> = if matches!(lx.peek(), Some(Tok::Word(w)) if w == "uniform") {
+                            let row: Vec<f64> = if matches!(lx.peek(), Some(Tok::Word(w)) if w == "uniform")
+                            {
                                 lx.word()?;
                                 vec![1.0 / m as f64; m]
                             } else {
@@ -549,7 +560,10 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
     }
     let check = |row: &[f64], line: usize, what: String| -> Result<(), ParseError> {
         if row.iter().any(|&p| !(0.0..=1.0 + 1e-9).contains(&p)) {
-            return Err(ParseError { line, message: format!("{what} has a probability outside [0, 1]") });
+            return Err(ParseError {
+                line,
+                message: format!("{what} has a probability outside [0, 1]"),
+            });
         }
         let sum: f64 = row.iter().sum();
         if (sum - 1.0).abs() > 1e-4 {
