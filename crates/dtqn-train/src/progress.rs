@@ -19,6 +19,7 @@ pub enum Progress {
 /// A phase (prefill or training) being reported.
 pub struct Phase {
     bar: Option<ProgressBar>,
+    mode: Progress,
 }
 
 impl Progress {
@@ -32,7 +33,7 @@ impl Progress {
             if self != Self::Quiet {
                 eprintln!("{name}: {len} steps");
             }
-            return Phase { bar: None };
+            return Phase { bar: None, mode: self };
         }
         let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
         bar.set_style(
@@ -41,26 +42,7 @@ impl Progress {
                 .progress_chars("=> "),
         );
         bar.set_prefix(name.to_string());
-        Phase { bar: Some(bar) }
-    }
-
-    /// Reports an evaluation.
-    pub fn evaluation(self, r: &EvalRecord, epsilon: f64) {
-        let line = format!(
-            "step {:>8}  success {:.2} (mean {:.2})  return {:>8.3}  length {:>7.1}  eps {:.3}  {:.2} h",
-            r.step,
-            r.success_rate,
-            r.mean_success_rate,
-            r.episode_return,
-            r.episode_length,
-            epsilon,
-            r.hours
-        );
-        match self {
-            Self::Quiet => {}
-            _ if self.bar_enabled() => indicatif_println(&line),
-            _ => eprintln!("{line}"),
-        }
+        Phase { bar: Some(bar), mode: self }
     }
 
     /// A one-off message.
@@ -71,11 +53,6 @@ impl Progress {
     }
 }
 
-fn indicatif_println(line: &str) {
-    // Printed above the bar by indicatif's suspend logic when a bar is active.
-    eprintln!("{line}");
-}
-
 impl Phase {
     /// Moves the bar to `pos`.
     pub fn set(&self, pos: u64) {
@@ -84,11 +61,25 @@ impl Phase {
         }
     }
 
-    /// Moves the bar and shows speed and ε.
-    pub fn train_status(&self, pos: u64, steps_per_s: f64, epsilon: f64) {
+    /// Moves the bar and shows speed, ε and the last evaluation's success rate.
+    pub fn train_status(&self, pos: u64, steps_per_s: f64, epsilon: f64, last_success: Option<f64>) {
         if let Some(b) = &self.bar {
             b.set_position(pos);
-            b.set_message(format!("{steps_per_s:.1} steps/s  eps {epsilon:.3}"));
+            let success = last_success.map_or("-".to_string(), |s| format!("{s:.2}"));
+            b.set_message(format!("{steps_per_s:.1} steps/s  eps {epsilon:.3}  success {success}"));
+        }
+    }
+
+    /// Reports an evaluation (above the bar on a terminal).
+    pub fn evaluation(&self, r: &EvalRecord, epsilon: f64) {
+        let line = format!(
+            "step {:>8}  success {:.2} (mean {:.2})  return {:>8.3}  length {:>7.1}  eps {:.3}  {:.2} h",
+            r.step, r.success_rate, r.mean_success_rate, r.episode_return, r.episode_length, epsilon, r.hours
+        );
+        match (&self.bar, self.mode) {
+            (_, Progress::Quiet) => {}
+            (Some(b), _) => b.println(line),
+            (None, _) => eprintln!("{line}"),
         }
     }
 

@@ -276,7 +276,7 @@ impl<N: QNetwork> Loop<N> {
         Ok(())
     }
 
-    fn evaluate_and_log(&mut self, step: u64, progress: &Progress) -> anyhow::Result<EvalRecord> {
+    fn evaluate_and_log(&mut self, step: u64) -> anyhow::Result<EvalRecord> {
         let seed = (!self.eval_env_seeded).then_some(self.cfg.seed);
         self.eval_env_seeded = true;
         let plain = self.policy.valid();
@@ -322,7 +322,6 @@ impl<N: QNetwork> Loop<N> {
         )?;
         self.loss_sums = LossSums::default();
         self.evals_done += 1;
-        progress.evaluation(&record, self.epsilon.value());
         Ok(record)
     }
 
@@ -524,6 +523,7 @@ fn train_with<C: QNetworkConfig>(
     let bar = options.progress.phase("train", steps);
     bar.set(first_step);
     let loop_start = Instant::now();
+    let mut last_success = None;
     for step in first_step..steps {
         // Act: the ε draw comes first; no forward pass on random steps (as the reference).
         let a = if lp.explore_rng.random::<f64>() < lp.epsilon.value() {
@@ -539,7 +539,9 @@ fn train_with<C: QNetworkConfig>(
             lp.target = lp.policy.valid();
         }
         if step % lp.cfg.eval.period == 0 {
-            lp.evaluate_and_log(step, &options.progress)?;
+            let record = lp.evaluate_and_log(step)?;
+            bar.evaluation(&record, lp.epsilon.value());
+            last_success = Some(record.success_rate);
             if lp.evals_done % lp.cfg.checkpoint.every_evals == 0 {
                 checkpoint::save(&ckpt_path, &lp.snapshot(step)?)?;
             }
@@ -552,7 +554,7 @@ fn train_with<C: QNetworkConfig>(
         if step % 16 == 0 {
             let rate =
                 (step + 1 - first_step) as f64 / loop_start.elapsed().as_secs_f64().max(1e-9);
-            bar.train_status(step + 1, rate, lp.epsilon.value());
+            bar.train_status(step + 1, rate, lp.epsilon.value(), last_success);
         }
     }
     bar.finish();
