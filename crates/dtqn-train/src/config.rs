@@ -200,8 +200,8 @@ fn demo() -> RunConfig {
     c.train.prefill_steps = 1_000;
     c.train.context_len = 10;
     c.train.buffer_capacity = 20_000;
-    c.train.lr = 3e-3;
-    c.train.target_update_period = 100;
+    c.train.lr = 1e-3;
+    c.train.target_update_period = 250;
     c.exploration = ExplorationConfig {
         schedule: ScheduleKind::Linear,
         start: 1.0,
@@ -213,23 +213,28 @@ fn demo() -> RunConfig {
     c
 }
 
+/// HeavenHell, small and fast: d_model 32, one layer, 5,000 prefill steps, a 50-step time limit
+/// equal to the context (every window then holds its whole episode), γ 0.9 (wider action gaps in
+/// this navigation domain), target copy every 1,000 steps, ε linear 1 → 0.1 over 40,000 steps.
+/// See docs/BENCHMARKS.md for what it reaches and what else was tried.
 fn smoke_heavenhell() -> RunConfig {
     let mut c = paper_config("heavenhell").expect("registered");
-    c.steps = 60_000;
+    c.steps = 100_000;
+    c.env.time_limit = Some(50);
     c.dtqn = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
     c.train.prefill_steps = 5_000;
-    c.train.context_len = 20;
+    c.train.context_len = 50;
     c.train.buffer_capacity = 100_000;
     c.train.lr = 1e-3;
+    c.train.gamma = 0.9;
     c.train.target_update_period = 1_000;
     c.exploration = ExplorationConfig {
         schedule: ScheduleKind::Linear,
         start: 1.0,
-        end: 0.05,
-        duration: Some(20_000),
+        end: 0.1,
+        duration: Some(40_000),
     };
     c.eval.period = 1_000;
-    c.eval.max_steps_without_limit = Some(200);
     c
 }
 
@@ -237,12 +242,12 @@ fn smoke_heavenhell() -> RunConfig {
 pub const PRESETS: &[Preset] = &[
     Preset {
         name: "demo",
-        description: "DTQN learns to recall a cue over 6 blank steps (cue-corridor-6), ~1 min on a 2-core CPU",
+        description: "DTQN learns to recall a cue over 6 blank steps (cue-corridor-6), ~20 s on a 2-core CPU",
         build: demo,
     },
     Preset {
         name: "smoke-heavenhell",
-        description: "small, fast DTQN on HeavenHell, designed to reach 0.9 success in under 30 min on a 2-core CPU",
+        description: "small, fast DTQN on HeavenHell (100k steps, ~30 min on a 2-core CPU; see docs/BENCHMARKS.md)",
         build: smoke_heavenhell,
     },
     Preset {

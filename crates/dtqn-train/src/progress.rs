@@ -62,7 +62,13 @@ impl Phase {
     }
 
     /// Moves the bar and shows speed, ε and the last evaluation's success rate.
-    pub fn train_status(&self, pos: u64, steps_per_s: f64, epsilon: f64, last_success: Option<f64>) {
+    pub fn train_status(
+        &self,
+        pos: u64,
+        steps_per_s: f64,
+        epsilon: f64,
+        last_success: Option<f64>,
+    ) {
         if let Some(b) = &self.bar {
             b.set_position(pos);
             let success = last_success.map_or("-".to_string(), |s| format!("{s:.2}"));
@@ -74,7 +80,13 @@ impl Phase {
     pub fn evaluation(&self, r: &EvalRecord, epsilon: f64) {
         let line = format!(
             "step {:>8}  success {:.2} (mean {:.2})  return {:>8.3}  length {:>7.1}  eps {:.3}  {:.2} h",
-            r.step, r.success_rate, r.mean_success_rate, r.episode_return, r.episode_length, epsilon, r.hours
+            r.step,
+            r.success_rate,
+            r.mean_success_rate,
+            r.episode_return,
+            r.episode_length,
+            epsilon,
+            r.hours
         );
         match (&self.bar, self.mode) {
             (_, Progress::Quiet) => {}
