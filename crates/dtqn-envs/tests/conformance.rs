@@ -42,3 +42,10 @@ fn a_tampered_recording_fails_and_names_the_field() {
     assert_eq!(report.failed(), 1);
     assert!(report.first_failure.unwrap().contains("step 0: r: expected 0.5, got 0.0"));
 }
+
+#[test]
+fn hallway_replays_every_recorded_episode() {
+    // Stochastic: each step's sampled next state and observation are taken from the recording
+    // after checking they have nonzero probability.
+    check("hallway", 104);
+}
