@@ -6,6 +6,7 @@
 //! The replay restores the start state, applies each action with the recorded outcome (after
 //! checking that outcome is possible) and compares everything else exactly.
 
+use crate::car_flag::{CarFlag, CarFlagState};
 use crate::env::{EnvError, Step};
 use crate::memory_cards::MemoryCards;
 use crate::pomdp::{HALLWAY, HEAVENHELL_3, PomdpEnv, parse_pomdp};
@@ -50,6 +51,7 @@ pub enum ConformanceError {
 }
 
 enum Replayer {
+    Car(CarFlag),
     Cards(MemoryCards),
     Pomdp(PomdpEnv),
 }
@@ -61,6 +63,7 @@ impl Replayer {
                 let n = episode["num_actions"].as_u64().unwrap_or(10) as usize;
                 Replayer::Cards(MemoryCards::new(n / 2)?)
             }
+            "car_flag" => Replayer::Car(CarFlag::new()),
             "heavenhell_3" => Replayer::Pomdp(PomdpEnv::new(
                 "heavenhell",
                 Arc::new(parse_pomdp(HEAVENHELL_3).map_err(EnvError::from)?),
@@ -75,6 +78,16 @@ impl Replayer {
 
     fn restore(&mut self, state: &Value) -> Result<Vec<f64>, String> {
         match self {
+            Replayer::Car(env) => {
+                let f = |k: &str| state[k].as_f64().ok_or(format!("init.state.{k} missing"));
+                let car = CarFlagState {
+                    pos: f("pos")?,
+                    vel: f("vel")?,
+                    dir: f("dir")?,
+                    heaven: f("heaven")?,
+                };
+                env.restore(car).map_err(|e| e.to_string())
+            }
             Replayer::Cards(env) => {
                 let cards: Vec<u8> = serde_json::from_value(state["cards"].clone())
                     .map_err(|e| format!("init.state.cards: {e}"))?;
@@ -90,6 +103,10 @@ impl Replayer {
 
     fn step(&mut self, action: usize, rec: &Value) -> Result<Step, String> {
         match self {
+            Replayer::Car(env) => {
+                use crate::env::Environment;
+                env.step(action).map_err(|e| e.to_string())
+            }
             Replayer::Cards(env) => {
                 let next = rec["state"]["current"].as_u64().ok_or("state.current missing")?;
                 env.step_with(action, next as usize).map_err(|e| e.to_string())
@@ -112,7 +129,7 @@ impl Replayer {
     /// The per-step success event as the recording defines it.
     fn success_event(&self, step: &Step) -> bool {
         match self {
-            Replayer::Cards(_) => step.success == Some(true),
+            Replayer::Cards(_) | Replayer::Car(_) => step.success == Some(true),
             Replayer::Pomdp(_) => step.reward > 0.0,
         }
     }

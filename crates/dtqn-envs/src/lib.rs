@@ -8,6 +8,7 @@
 //!
 //! Build environments by name through [`registry::make_env`]; [`registry::list_envs`] lists them.
 
+pub mod car_flag;
 pub mod conformance;
 pub mod cue_corridor;
 pub mod env;

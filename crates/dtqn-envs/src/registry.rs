@@ -1,5 +1,6 @@
 //! Builds environments from names or serde configs.
 
+use crate::car_flag::CarFlag;
 use crate::cue_corridor::CueCorridor;
 use crate::env::{EnvError, EnvSpec, Environment};
 use crate::memory_cards::MemoryCards;
@@ -72,6 +73,13 @@ const ENTRIES: &[Entry] = &[
         description: "Littman's Hallway: noisy navigation to a goal cell",
         default_time_limit: None,
         build: || pomdp("hallway", HALLWAY),
+    },
+    Entry {
+        name: "car-flag",
+        aliases: &["DiscreteCarFlag-v0"],
+        description: "Car Flag: drive to the priest zone to learn which end is heaven",
+        default_time_limit: Some(200),
+        build: || Ok(Box::new(CarFlag::new())),
     },
     Entry {
         name: "cue-corridor",

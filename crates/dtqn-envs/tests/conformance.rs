@@ -49,3 +49,8 @@ fn hallway_replays_every_recorded_episode() {
     // after checking they have nonzero probability.
     check("hallway", 104);
 }
+
+#[test]
+fn car_flag_replays_every_recorded_episode_bit_for_bit() {
+    check("car_flag", 96);
+}
