@@ -8,6 +8,7 @@
 
 use crate::car_flag::{CarFlag, CarFlagState};
 use crate::env::{EnvError, Step};
+use crate::gridverse::{Grid, Gridverse, Pose};
 use crate::memory_cards::MemoryCards;
 use crate::pomdp::{HALLWAY, HEAVENHELL_3, PomdpEnv, parse_pomdp};
 use serde_json::Value;
@@ -51,6 +52,7 @@ pub enum ConformanceError {
 }
 
 enum Replayer {
+    Grid(Gridverse),
     Car(CarFlag),
     Cards(MemoryCards),
     Pomdp(PomdpEnv),
@@ -64,6 +66,11 @@ impl Replayer {
                 Replayer::Cards(MemoryCards::new(n / 2)?)
             }
             "car_flag" => Replayer::Car(CarFlag::new()),
+            "gv_memory_four_rooms_7x7" => Replayer::Grid(Gridverse::four_rooms()),
+            k if k.starts_with("gv_memory_") => {
+                let size = episode["init"]["state"]["height"].as_i64().unwrap_or(5) as i32;
+                Replayer::Grid(Gridverse::memory(size)?)
+            }
             "heavenhell_3" => Replayer::Pomdp(PomdpEnv::new(
                 "heavenhell",
                 Arc::new(parse_pomdp(HEAVENHELL_3).map_err(EnvError::from)?),
@@ -78,6 +85,25 @@ impl Replayer {
 
     fn restore(&mut self, state: &Value) -> Result<Vec<f64>, String> {
         match self {
+            Replayer::Grid(env) => {
+                let rows = |k: &str| -> Result<Vec<u8>, String> {
+                    let v: Vec<Vec<u8>> = serde_json::from_value(state[k].clone())
+                        .map_err(|e| format!("init.state.{k}: {e}"))?;
+                    Ok(v.concat())
+                };
+                let h = state["height"].as_i64().ok_or("init.state.height missing")? as i32;
+                let w = state["width"].as_i64().ok_or("init.state.width missing")? as i32;
+                let grid = Grid {
+                    height: h,
+                    width: w,
+                    types: rows("grid_type")?,
+                    colours: rows("grid_color")?,
+                };
+                let pose = pose_of(&state["agent"])?;
+                let beacon =
+                    state["beacon_color"].as_u64().ok_or("init.state.beacon_color missing")?;
+                env.restore(grid, pose, beacon as u8).map_err(|e| e.to_string())
+            }
             Replayer::Car(env) => {
                 let f = |k: &str| state[k].as_f64().ok_or(format!("init.state.{k} missing"));
                 let car = CarFlagState {
@@ -103,6 +129,15 @@ impl Replayer {
 
     fn step(&mut self, action: usize, rec: &Value) -> Result<Step, String> {
         match self {
+            Replayer::Grid(env) => {
+                use crate::env::Environment;
+                let step = env.step(action).map_err(|e| e.to_string())?;
+                let expect = pose_of(&rec["state"]["agent"])?;
+                if env.agent() != expect {
+                    return Err(format!("state.agent: expected {expect:?}, got {:?}", env.agent()));
+                }
+                Ok(step)
+            }
             Replayer::Car(env) => {
                 use crate::env::Environment;
                 env.step(action).map_err(|e| e.to_string())
@@ -130,9 +165,14 @@ impl Replayer {
     fn success_event(&self, step: &Step) -> bool {
         match self {
             Replayer::Cards(_) | Replayer::Car(_) => step.success == Some(true),
-            Replayer::Pomdp(_) => step.reward > 0.0,
+            Replayer::Pomdp(_) | Replayer::Grid(_) => step.reward > 0.0,
         }
     }
+}
+
+fn pose_of(v: &Value) -> Result<Pose, String> {
+    let a: [i64; 3] = serde_json::from_value(v.clone()).map_err(|e| format!("agent pose: {e}"))?;
+    Ok(Pose { y: a[0] as i32, x: a[1] as i32, orientation: a[2] as u8 })
 }
 
 fn obs_of(v: &Value) -> Option<Vec<f64>> {

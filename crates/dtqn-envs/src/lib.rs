@@ -12,6 +12,7 @@ pub mod car_flag;
 pub mod conformance;
 pub mod cue_corridor;
 pub mod env;
+pub mod gridverse;
 pub mod memory_cards;
 pub mod pomdp;
 pub mod registry;

@@ -3,6 +3,7 @@
 use crate::car_flag::CarFlag;
 use crate::cue_corridor::CueCorridor;
 use crate::env::{EnvError, EnvSpec, Environment};
+use crate::gridverse::Gridverse;
 use crate::memory_cards::MemoryCards;
 use crate::pomdp::{HALLWAY, HEAVENHELL_3, PomdpEnv, parse_pomdp};
 use crate::time_limit::TimeLimit;
@@ -73,6 +74,34 @@ const ENTRIES: &[Entry] = &[
         description: "Littman's Hallway: noisy navigation to a goal cell",
         default_time_limit: None,
         build: || pomdp("hallway", HALLWAY),
+    },
+    Entry {
+        name: "gv-memory-5x5",
+        aliases: &["gv_memory.5x5.yaml"],
+        description: "Gridverse Memory 5x5: see the beacon's colour, then take the exit of that colour",
+        default_time_limit: Some(500),
+        build: || Ok(Box::new(Gridverse::memory(5)?)),
+    },
+    Entry {
+        name: "gv-memory-7x7",
+        aliases: &["gv_memory.7x7.yaml"],
+        description: "Gridverse Memory 7x7",
+        default_time_limit: Some(500),
+        build: || Ok(Box::new(Gridverse::memory(7)?)),
+    },
+    Entry {
+        name: "gv-memory-9x9",
+        aliases: &["gv_memory.9x9.yaml"],
+        description: "Gridverse Memory 9x9",
+        default_time_limit: Some(500),
+        build: || Ok(Box::new(Gridverse::memory(9)?)),
+    },
+    Entry {
+        name: "gv-memory-four-rooms-7x7",
+        aliases: &["gv_memory_four_rooms.7x7.yaml"],
+        description: "Gridverse Memory Four Rooms 7x7: random rooms, beacon and exits",
+        default_time_limit: Some(500),
+        build: || Ok(Box::new(Gridverse::four_rooms())),
     },
     Entry {
         name: "car-flag",

@@ -54,3 +54,15 @@ fn hallway_replays_every_recorded_episode() {
 fn car_flag_replays_every_recorded_episode_bit_for_bit() {
     check("car_flag", 96);
 }
+
+#[test]
+fn gridverse_memory_replays_every_recorded_episode() {
+    check("gv_memory_5x5", 100);
+    check("gv_memory_7x7", 100);
+    check("gv_memory_9x9", 100);
+}
+
+#[test]
+fn gridverse_four_rooms_replays_every_recorded_episode() {
+    check("gv_memory_four_rooms_7x7", 100);
+}
