@@ -142,6 +142,9 @@ fn parameterised(name: &str) -> Option<Result<Built, EnvError>> {
 
 /// The canonical name for `name` (which may be an alias).
 pub fn canonical_name(name: &str) -> Result<String, EnvError> {
+    if name.starts_with("pomdp:") {
+        return Ok(name.to_string());
+    }
     if let Some(e) = find(name) {
         return Ok(e.name.to_string());
     }
@@ -153,7 +156,19 @@ pub fn canonical_name(name: &str) -> Result<String, EnvError> {
 }
 
 /// Builds the environment `config` names, wrapped in its time limit.
+///
+/// `pomdp:PATH` loads any `.pomdp` file (the one place this crate reads a file).
 pub fn make_env(config: &EnvConfig) -> Result<Box<dyn Environment>, EnvError> {
+    if let Some(path) = config.name.strip_prefix("pomdp:") {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| EnvError::BadConfig(format!("cannot read {path}: {e}")))?;
+        let model = parse_pomdp(&text).map_err(|e| EnvError::BadConfig(format!("{path}: {e}")))?;
+        let env: Box<dyn Environment> = Box::new(PomdpEnv::new(&config.name, Arc::new(model)));
+        return match config.time_limit {
+            None | Some(0) => Ok(env),
+            Some(limit) => Ok(Box::new(TimeLimit::new(env, limit)?)),
+        };
+    }
     let (env, default_limit) = match find(&config.name) {
         Some(entry) => ((entry.build)()?, entry.default_time_limit),
         None => parameterised(&config.name)
@@ -207,6 +222,22 @@ mod tests {
             make_env(&EnvConfig::new("no-such-env")),
             Err(EnvError::UnknownName(n)) if n == "no-such-env"
         ));
+    }
+
+    #[test]
+    fn any_pomdp_file_loads_and_a_malformed_one_names_the_line() {
+        let dir = std::env::temp_dir().join(format!("dtqn-pomdp-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("two.pomdp");
+        std::fs::write(&good, "states: 2\nactions: a b\nobservations: 2\nT: * uniform\nO: * uniform\nR: a : * : * : * 1.0\n").unwrap();
+        let env = make_env(&EnvConfig::new(format!("pomdp:{}", good.display()))).unwrap();
+        assert_eq!(env.spec().n_actions, 2);
+        assert_eq!(env.spec().observation, crate::ObservationSpec::Discrete { n: 3 });
+        let bad = dir.join("bad.pomdp");
+        std::fs::write(&bad, "states: 2\nactions: 1\nobservations: 2\nT: 0 : 0 : 5 1.0\n").unwrap();
+        let err = make_env(&EnvConfig::new(format!("pomdp:{}", bad.display()))).err().unwrap();
+        assert!(err.to_string().contains("line 4"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -31,6 +31,13 @@ enum Command {
     Presets,
     /// Evaluate a checkpoint greedily.
     Eval(EvalArgs),
+    /// Replay episodes recorded from the original Python environments (`.jsonl`, or `.jsonl.gz`)
+    /// and check every observation, reward, flag and success.
+    Conformance {
+        /// Recorded episode files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -205,6 +212,45 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn read_text(path: &std::path::Path) -> anyhow::Result<String> {
+    use std::io::Read;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if path.extension().is_some_and(|e| e == "gz") {
+        let mut text = String::new();
+        flate2::read::GzDecoder::new(bytes.as_slice())
+            .read_to_string(&mut text)
+            .with_context(|| format!("decompressing {}", path.display()))?;
+        Ok(text)
+    } else {
+        String::from_utf8(bytes).with_context(|| format!("{} is not UTF-8 text", path.display()))
+    }
+}
+
+fn cmd_conformance(files: &[PathBuf]) -> anyhow::Result<()> {
+    let (mut passed, mut failed) = (0, 0);
+    for path in files {
+        let report = dtqn_envs::conformance::replay_jsonl(&read_text(path)?)
+            .with_context(|| path.display().to_string())?;
+        println!(
+            "{}: {} episodes, {} passed, {} failed",
+            path.display(),
+            report.episodes,
+            report.passed,
+            report.failed()
+        );
+        if let Some(first) = &report.first_failure {
+            println!("  first difference: {first}");
+        }
+        passed += report.passed;
+        failed += report.failed();
+    }
+    println!("{passed} passed, {failed} failed");
+    if failed > 0 {
+        bail!("{failed} recorded episodes differ");
+    }
+    Ok(())
+}
+
 /// Parses the command line and runs it.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -219,6 +265,7 @@ pub fn main() -> ExitCode {
             Ok(())
         }
         Command::Eval(a) => cmd_eval(a),
+        Command::Conformance { files } => cmd_conformance(&files),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

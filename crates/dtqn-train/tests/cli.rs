@@ -106,3 +106,52 @@ fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
     let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
     assert!(config.contains("time_limit = 0") && config.contains("duration = 3"), "{config}");
 }
+
+#[test]
+fn conformance_replays_the_recorded_episodes() {
+    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../dtqn-envs/tests/data");
+    let mut files: Vec<String> = std::fs::read_dir(data)
+        .unwrap()
+        .map(|e| e.unwrap().path().display().to_string())
+        .filter(|p| p.ends_with(".jsonl.gz"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 8, "one file per domain");
+    // When the full shared data is beside the checkout, replay it too.
+    let shared = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/conformance");
+    if let Ok(dir) = std::fs::read_dir(shared) {
+        files.extend(
+            dir.map(|e| e.unwrap().path().display().to_string()).filter(|p| p.ends_with(".jsonl")),
+        );
+    }
+    let mut args = vec!["conformance"];
+    args.extend(files.iter().map(String::as_str));
+    let (ok, out, err) = dtqn(&args);
+    assert!(ok, "{out}{err}");
+    let last = out.lines().last().unwrap();
+    assert!(last.ends_with("passed, 0 failed"), "{out}");
+    assert!(out.contains("memory_cards_5.jsonl.gz: 120 episodes, 120 passed, 0 failed"), "{out}");
+
+    // A tampered file fails, names the difference and exits non-zero.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.jsonl");
+    let text =
+        std::fs::read_to_string(format!("{shared}/heavenhell_3.jsonl")).unwrap_or_else(|_| {
+            use std::io::Read;
+            let mut t = String::new();
+            flate2::read::GzDecoder::new(
+                std::fs::File::open(format!("{data}/heavenhell_3.jsonl.gz")).unwrap(),
+            )
+            .read_to_string(&mut t)
+            .unwrap();
+            t
+        });
+    std::fs::write(&bad, text.lines().next().unwrap().replacen("\"r\":0.0", "\"r\":2.0", 1))
+        .unwrap();
+    let (ok, out, _) = dtqn(&["conformance", bad.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(
+        out.contains("1 episodes, 0 passed, 1 failed") && out.contains("r: expected 2.0"),
+        "{out}"
+    );
+}
