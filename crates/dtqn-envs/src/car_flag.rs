@@ -76,6 +76,11 @@ impl CarFlag {
         vec![c.pos, c.vel, c.dir]
     }
 
+    /// The current state.
+    pub fn state(&self) -> &CarFlagState {
+        &self.state.car
+    }
+
     /// Puts the car in a recorded state and returns its observation.
     pub fn restore(&mut self, car: CarFlagState) -> Result<Observation, EnvError> {
         if car.heaven.abs() != 1.0 || !car.pos.is_finite() || !car.vel.is_finite() {

@@ -176,6 +176,11 @@ impl Gridverse {
         &self.state.grid
     }
 
+    /// The beacon's colour (the good exit's colour).
+    pub fn beacon_colour(&self) -> u8 {
+        self.state.beacon_colour
+    }
+
     /// The agent's pose.
     pub fn agent(&self) -> Pose {
         self.state.agent

@@ -78,6 +78,16 @@ impl MemoryCards {
             .collect()
     }
 
+    /// The hidden card values.
+    pub fn cards(&self) -> &[u8] {
+        &self.state.cards
+    }
+
+    /// Index of the shown card.
+    pub fn current(&self) -> usize {
+        self.state.current
+    }
+
     /// Puts the game in a recorded state: hidden `cards` (each value twice) and the shown index.
     /// Returns the observation of that state.
     pub fn restore(&mut self, cards: &[u8], current: usize) -> Result<Observation, EnvError> {

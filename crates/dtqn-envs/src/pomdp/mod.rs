@@ -89,6 +89,13 @@ impl PomdpEnv {
         Ok(vec![self.initial_observation() as f64])
     }
 
+    /// Draws the outcome `(s', o)` of taking `action` in state `s` from this environment's
+    /// generator, without changing its state (`s'` from the start distribution on reset pairs).
+    pub fn sample_outcome(&mut self, s: usize, action: usize) -> (usize, usize) {
+        let s2 = sample(self.model.next_state_row(s, action), &mut self.state.rng);
+        (s2, sample(self.model.observation_row(action, s2), &mut self.state.rng))
+    }
+
     /// Steps with a given outcome `(s', o)` instead of drawing it (for replaying recordings).
     /// Errors when the outcome has probability zero.
     pub fn step_with(&mut self, action: usize, s2: usize, o: usize) -> Result<Step, EnvError> {
