@@ -97,3 +97,51 @@ fn global_norm_clipping_scales_all_gradients_together() {
     assert!((ratio - 0.5 / (manual + 1e-6)).abs() < 1e-5);
     assert_eq!(lin.num_params(), 8);
 }
+
+#[test]
+fn a_valid_snapshot_does_not_follow_later_updates() {
+    use burn::module::Module;
+    use dtqn_model::QNetwork;
+    let device = Device::flex();
+    let ad = device.clone().autodiff();
+    let spec = InputSpec {
+        obs_dim: 1,
+        obs_kind: ObsKind::Discrete { vocab_size: 6 },
+        n_actions: 2,
+        context_len: 4,
+    };
+    let cfg = DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
+    let mut policy = cfg.init(&spec, 1, &ad);
+    let snapshot = policy.valid();
+    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let (b, k) = (4, 4);
+    let obs: Vec<f32> = (0..b * k).map(|i| (i % 5) as f32).collect();
+    let batch = TdBatch::from_vecs(
+        b,
+        k,
+        1,
+        obs.clone(),
+        obs.clone(),
+        vec![1; b * k],
+        vec![1.0; b * k],
+        vec![1.0; b * k],
+        vec![true; b * k],
+        &device,
+    );
+    let x = Tensor::<3>::from_data(TensorData::new(obs, [b, k, 1]), &device);
+    let before = snapshot.forward(x.clone()).into_data().try_to_vec::<f32>().unwrap();
+    let config = UpdateConfig {
+        gamma: 0.99,
+        lr: 1e-2,
+        max_grad_norm: Some(1.0),
+        loss_positions: LossPositions::All,
+        mask_padding: false,
+    };
+    for _ in 0..5 {
+        policy = td_update(policy, &snapshot, &mut optim, &batch, &config).0;
+    }
+    let after = snapshot.forward(x.clone()).into_data().try_to_vec::<f32>().unwrap();
+    let live = policy.valid().forward(x).into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(before, after, "the snapshot changed with the policy");
+    assert_ne!(before, live, "the policy did not change");
+}
