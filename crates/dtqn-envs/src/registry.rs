@@ -140,6 +140,17 @@ fn parameterised(name: &str) -> Option<Result<Built, EnvError>> {
     }
 }
 
+/// The Gridverse task `name` names (canonical or alias), for drawing its grid.
+pub fn gridverse_by_name(name: &str) -> Option<Gridverse> {
+    match canonical_name(name).ok()?.as_str() {
+        "gv-memory-5x5" => Gridverse::memory(5).ok(),
+        "gv-memory-7x7" => Gridverse::memory(7).ok(),
+        "gv-memory-9x9" => Gridverse::memory(9).ok(),
+        "gv-memory-four-rooms-7x7" => Some(Gridverse::four_rooms()),
+        _ => None,
+    }
+}
+
 /// The canonical name for `name` (which may be an alias).
 pub fn canonical_name(name: &str) -> Result<String, EnvError> {
     if name.starts_with("pomdp:") {

@@ -31,6 +31,24 @@ enum Command {
     Presets,
     /// Evaluate a checkpoint greedily.
     Eval(EvalArgs),
+    /// Play an episode in the terminal (random or typed actions), or draw a Gridverse state.
+    Render {
+        /// Environment name or alias.
+        #[arg(long)]
+        env: String,
+        /// Seed of the episode.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Read actions from stdin instead of playing randomly.
+        #[arg(long)]
+        typed: bool,
+        /// Stop after this many steps.
+        #[arg(long, default_value_t = 50)]
+        max_steps: u64,
+        /// Write the state after reset as a PNG image (Gridverse only) instead of playing.
+        #[arg(long)]
+        png: Option<PathBuf>,
+    },
     /// Replay episodes recorded from the original Python environments (`.jsonl`, or `.jsonl.gz`)
     /// and check every observation, reward, flag and success.
     Conformance {
@@ -266,6 +284,11 @@ pub fn main() -> ExitCode {
         }
         Command::Eval(a) => cmd_eval(a),
         Command::Conformance { files } => cmd_conformance(&files),
+        Command::Render { env, seed, typed, max_steps, png } => match png {
+            Some(path) => crate::render::gridverse_png(&env, seed, &path)
+                .map(|()| println!("wrote {}", path.display())),
+            None => crate::render::play(&env, seed, typed, max_steps),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

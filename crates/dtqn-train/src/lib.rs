@@ -9,6 +9,7 @@ pub mod cli;
 pub mod config;
 pub mod device;
 pub mod progress;
+pub mod render;
 pub mod schedule;
 pub mod trainer;
 
