@@ -238,16 +238,15 @@ fn smoke_heavenhell() -> RunConfig {
     c
 }
 
-/// Memory Cards, small and fast: d_model 32, one layer, 5,000 prefill steps, lr 1e-3, target
-/// copy every 1,000 steps, ε linear 1 → 0.1 over 20,000 steps, 60,000 steps.
+/// Memory Cards, small and fast: d_model 32, one layer, 5,000 prefill steps, the paper's lr
+/// (3e-4) and target period (10,000; with 1e-3 and 1,000 the Q-values diverged upward), ε linear
+/// 1 → 0.1 over 20,000 steps, 40,000 steps.
 fn smoke_memory_cards() -> RunConfig {
     let mut c = paper_config("memory-cards").expect("registered");
-    c.steps = 60_000;
+    c.steps = 40_000;
     c.dtqn = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
     c.train.prefill_steps = 5_000;
     c.train.buffer_capacity = 100_000;
-    c.train.lr = 1e-3;
-    c.train.target_update_period = 1_000;
     c.exploration = ExplorationConfig {
         schedule: ScheduleKind::Linear,
         start: 1.0,
@@ -272,7 +271,7 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "smoke-memory-cards",
-        description: "small, fast DTQN on Memory Cards (60k steps, ~20 min on a 2-core CPU)",
+        description: "small, fast DTQN on Memory Cards (40k steps, ~15 min on a 2-core CPU)",
         build: smoke_memory_cards,
     },
     Preset {
