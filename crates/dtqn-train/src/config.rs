@@ -402,6 +402,18 @@ mod tests {
     }
 
     #[test]
+    fn every_domain_name_and_alias_resolves_to_a_run() {
+        for info in dtqn_envs::list_envs() {
+            for name in std::iter::once(&info.name).chain(info.aliases) {
+                let c = paper_config(name).unwrap().resolve().unwrap();
+                assert_eq!(c.env.name, info.name, "{name}");
+            }
+        }
+        assert_eq!(paper_config("DiscreteCarFlag-v0").unwrap().dtqn.d_model, 64);
+        assert_eq!(paper_config("gv_memory.9x9.yaml").unwrap().dtqn.d_model, 128);
+    }
+
+    #[test]
     fn overlay_changes_only_what_it_names_and_rejects_typos() {
         let base = paper_config("heavenhell").unwrap();
         let c = base.overlay_toml("[train]\nlr = 0.001\n", "x.toml").unwrap();

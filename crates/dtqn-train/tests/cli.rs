@@ -155,3 +155,30 @@ fn conformance_replays_the_recorded_episodes() {
         "{out}"
     );
 }
+
+#[test]
+fn render_plays_random_and_typed_episodes() {
+    let (ok, out, err) =
+        dtqn(&["render", "--env", "gv-memory-5x5", "--seed", "1", "--max-steps", "3"]);
+    assert!(ok, "{err}");
+    assert!(out.contains("step 3 action") && out.contains("return"), "{out}");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dtqn"))
+        .args(["render", "--env", "heavenhell", "--typed"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write;
+    child.stdin.take().unwrap().write_all(b"9\nx\n1\nq\n").unwrap();
+    let out = child.wait_with_output().unwrap();
+    let (stdout, stderr) =
+        (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("action 9 is out of range") && stderr.contains("not an action: `x`"),
+        "{stderr}"
+    );
+    assert!(stdout.contains("step 1 action 1"), "{stdout}");
+    assert_error(&["render", "--env", "heavenhell", "--png", "/tmp/x.png"], "Gridverse");
+}
