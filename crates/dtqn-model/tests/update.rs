@@ -22,17 +22,22 @@ fn double_q_targets_use_the_policy_argmax_and_the_target_value() {
     assert_eq!(y.into_data().try_to_vec::<f32>().unwrap(), vec![11.0, -1.0]);
 }
 
-#[test]
-fn repeated_updates_on_one_batch_reduce_the_loss() {
-    let device = Device::flex();
-    let ad = device.clone().autodiff();
+/// A one-layer DTQN over 4-step windows of one 6-valued feature, 2 actions.
+fn tiny_net() -> (InputSpec, DtqnConfig) {
     let spec = InputSpec {
         obs_dim: 1,
         obs_kind: ObsKind::Discrete { vocab_size: 6 },
         n_actions: 2,
         context_len: 4,
     };
-    let cfg = DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
+    (spec, DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, ..DtqnConfig::default() })
+}
+
+#[test]
+fn repeated_updates_on_one_batch_reduce_the_loss() {
+    let device = Device::flex();
+    let ad = device.clone().autodiff();
+    let (spec, cfg) = tiny_net();
     let mut policy = cfg.init(&spec, 1, &ad);
     let target = cfg.init(&spec, 1, &device);
     let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
@@ -104,13 +109,7 @@ fn a_valid_snapshot_does_not_follow_later_updates() {
     use dtqn_model::QNetwork;
     let device = Device::flex();
     let ad = device.clone().autodiff();
-    let spec = InputSpec {
-        obs_dim: 1,
-        obs_kind: ObsKind::Discrete { vocab_size: 6 },
-        n_actions: 2,
-        context_len: 4,
-    };
-    let cfg = DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
+    let (spec, cfg) = tiny_net();
     let mut policy = cfg.init(&spec, 1, &ad);
     let snapshot = policy.valid();
     let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
