@@ -10,6 +10,10 @@ use burn::store::ModuleRecord;
 use clap::{Parser, Subcommand};
 use dtqn_envs::{list_envs, make_env};
 use dtqn_model::QNetworkConfig;
+use dtqn_model::gate::GateKind;
+use dtqn_model::position::PositionKind;
+use dtqn_model::transformer::LayerOrder;
+use dtqn_model::update::LossPositions;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -84,6 +88,19 @@ struct TrainArgs {
     /// Backend.
     #[arg(long, value_enum)]
     device: Option<DeviceChoice>,
+    /// DTQN combine step: residual (the paper) or gru (GTrXL gate, shared by all layers as the
+    /// reference does).
+    #[arg(long, value_parser = ["residual", "gru"])]
+    gate: Option<String>,
+    /// DTQN identity-map reordering (pre-LayerNorm).
+    #[arg(long)]
+    identity: bool,
+    /// DTQN positional encoding.
+    #[arg(long, value_parser = ["learned", "sin", "none"])]
+    pos: Option<String>,
+    /// Train on the last position of each window only (the paper's ablation).
+    #[arg(long)]
+    last_only: bool,
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     resume: bool,
@@ -134,6 +151,22 @@ fn resolve_train(args: &TrainArgs) -> anyhow::Result<(RunConfig, PathBuf)> {
     }
     if let Some(d) = args.device {
         cfg.device = d;
+    }
+    if let Some(g) = &args.gate {
+        cfg.dtqn.gate = if g == "gru" { GateKind::Gru } else { GateKind::Residual };
+    }
+    if args.identity {
+        cfg.dtqn.layer_order = LayerOrder::IdentityMap;
+    }
+    if let Some(p) = &args.pos {
+        cfg.dtqn.position = match p.as_str() {
+            "sin" => PositionKind::Sinusoidal,
+            "none" => PositionKind::None,
+            _ => PositionKind::Learned,
+        };
+    }
+    if args.last_only {
+        cfg.train.loss_positions = LossPositions::Last;
     }
     let cfg = cfg.resolve()?;
     let out = args.out.clone().unwrap_or_else(|| {

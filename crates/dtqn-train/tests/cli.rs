@@ -182,3 +182,42 @@ fn render_plays_random_and_typed_episodes() {
     assert!(stdout.contains("step 1 action 1"), "{stdout}");
     assert_error(&["render", "--env", "heavenhell", "--png", "/tmp/x.png"], "Gridverse");
 }
+
+#[test]
+fn variant_flags_reach_the_resolved_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(
+        &cfg,
+        "steps = 5\n[dtqn]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\nprefill_steps = 40\ncontext_len = 4\n[eval]\nperiod = 5\nepisodes = 1\n",
+    )
+    .unwrap();
+    let (ok, _, err) = dtqn(&[
+        "train",
+        "--env",
+        "cue-corridor",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+        "--gate",
+        "gru",
+        "--identity",
+        "--pos",
+        "sin",
+        "--last-only",
+    ]);
+    assert!(ok, "{err}");
+    let text = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    for needle in [
+        "gate = \"gru\"",
+        "layer_order = \"identity_map\"",
+        "position = \"sinusoidal\"",
+        "loss_positions = \"last\"",
+    ] {
+        assert!(text.contains(needle), "{needle} missing in {text}");
+    }
+    assert_error(&["train", "--env", "cue-corridor", "--pos", "rope"], "rope");
+}

@@ -45,3 +45,41 @@ fn memoryless_agent_stays_at_chance_level() {
     let mean = late.iter().sum::<f64>() / late.len() as f64;
     assert!(mean < 0.65, "{late:?}");
 }
+
+#[test]
+fn every_dtqn_variant_trains_without_nan_and_reduces_the_loss() {
+    use dtqn_model::gate::GateKind;
+    use dtqn_model::position::PositionKind;
+    use dtqn_model::transformer::LayerOrder;
+    use dtqn_model::update::LossPositions;
+    let variants: [(&str, fn(&mut dtqn_train::RunConfig)); 6] = [
+        ("gru", |c| c.dtqn.gate = GateKind::Gru),
+        ("gru-gtrxl", |c| {
+            c.dtqn.gate = GateKind::Gru;
+            c.dtqn.gate_sharing = dtqn_model::dtqn::GateSharing::PerLayerGtrxl;
+            c.dtqn.n_layers = 2;
+        }),
+        ("identity", |c| c.dtqn.layer_order = LayerOrder::IdentityMap),
+        ("sin", |c| c.dtqn.position = PositionKind::Sinusoidal),
+        ("none", |c| c.dtqn.position = PositionKind::None),
+        ("last-only", |c| c.train.loss_positions = LossPositions::Last),
+    ];
+    for (name, apply) in variants {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = common::tiny(1_200);
+        apply(&mut cfg);
+        train(
+            &cfg,
+            dir.path(),
+            &TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() },
+        )
+        .unwrap();
+        let losses: Vec<dtqn_analysis::LossRecord> =
+            dtqn_analysis::read_csv(&dir.path().join("losses.csv")).unwrap();
+        assert!(
+            losses.iter().all(|l| l.td_error.is_finite() && l.q_mean.is_finite()),
+            "{name}: {losses:?}"
+        );
+        assert!(losses.last().unwrap().td_error < losses[1].td_error, "{name}: {losses:?}");
+    }
+}
