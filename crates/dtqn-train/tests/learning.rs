@@ -52,7 +52,8 @@ fn every_dtqn_variant_trains_without_nan_and_reduces_the_loss() {
     use dtqn_model::position::PositionKind;
     use dtqn_model::transformer::LayerOrder;
     use dtqn_model::update::LossPositions;
-    let variants: [(&str, fn(&mut dtqn_train::RunConfig)); 6] = [
+    type Variant = (&'static str, fn(&mut dtqn_train::RunConfig));
+    let variants: [Variant; 6] = [
         ("gru", |c| c.dtqn.gate = GateKind::Gru),
         ("gru-gtrxl", |c| {
             c.dtqn.gate = GateKind::Gru;
