@@ -187,6 +187,11 @@ fn obs_of(v: &Value) -> Option<Vec<f64>> {
 pub fn replay_episode(episode: &Value) -> Result<(), String> {
     let key = episode["env"].as_str().ok_or("`env` missing")?;
     let mut env = Replayer::for_key(key, episode).map_err(|e| e.to_string())?;
+    replay_with(&mut env, episode)
+}
+
+/// Replays one episode on `env` (whose state the episode's start state replaces).
+fn replay_with(env: &mut Replayer, episode: &Value) -> Result<(), String> {
     let limit = episode["max_episode_steps"].as_u64();
     let first = env.restore(&episode["init"]["state"])?;
     let expected = obs_of(&episode["init"]["obs"]).ok_or("init.obs missing")?;
@@ -257,6 +262,8 @@ pub fn replay_episode(episode: &Value) -> Result<(), String> {
 /// Replays every episode of a `.jsonl` text.
 pub fn replay_jsonl(text: &str) -> Result<FileReport, ConformanceError> {
     let mut report = FileReport::default();
+    // One replayer per environment key (building a POMDP one parses its model file).
+    let mut replayers: std::collections::HashMap<String, Replayer> = Default::default();
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let episode: Value = serde_json::from_str(line)
             .map_err(|e| ConformanceError::Malformed { line: i + 1, message: e.to_string() })?;
@@ -264,10 +271,16 @@ pub fn replay_jsonl(text: &str) -> Result<FileReport, ConformanceError> {
             line: i + 1,
             message: "`env` missing".into(),
         })?;
-        // Fail fast on domains we cannot replay at all.
-        Replayer::for_key(key, &episode)?;
+        let cache_key = format!("{key}/{}", episode["num_actions"]);
+        let env = match replayers.entry(cache_key) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            // Fails fast on domains we cannot replay at all.
+            std::collections::hash_map::Entry::Vacant(e) => {
+                e.insert(Replayer::for_key(key, &episode)?)
+            }
+        };
         report.episodes += 1;
-        match replay_episode(&episode) {
+        match replay_with(env, &episode) {
             Ok(()) => report.passed += 1,
             Err(e) if report.first_failure.is_none() => {
                 let n = episode["episode"].as_u64().unwrap_or(i as u64);

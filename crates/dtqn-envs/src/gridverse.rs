@@ -48,7 +48,7 @@ pub struct Pose {
 
 impl Pose {
     /// `(dy, dx)` of the facing direction and of the agent's right.
-    fn axes(self) -> ((i32, i32), (i32, i32)) {
+    pub fn axes(self) -> ((i32, i32), (i32, i32)) {
         match self.orientation {
             0 => ((-1, 0), (0, 1)),
             1 => ((1, 0), (0, -1)),

@@ -170,20 +170,17 @@ pub fn canonical_name(name: &str) -> Result<String, EnvError> {
 ///
 /// `pomdp:PATH` loads any `.pomdp` file (the one place this crate reads a file).
 pub fn make_env(config: &EnvConfig) -> Result<Box<dyn Environment>, EnvError> {
-    if let Some(path) = config.name.strip_prefix("pomdp:") {
+    let (env, default_limit): Built = if let Some(path) = config.name.strip_prefix("pomdp:") {
         let text = std::fs::read_to_string(path)
             .map_err(|e| EnvError::BadConfig(format!("cannot read {path}: {e}")))?;
         let model = parse_pomdp(&text).map_err(|e| EnvError::BadConfig(format!("{path}: {e}")))?;
-        let env: Box<dyn Environment> = Box::new(PomdpEnv::new(&config.name, Arc::new(model)));
-        return match config.time_limit {
-            None | Some(0) => Ok(env),
-            Some(limit) => Ok(Box::new(TimeLimit::new(env, limit)?)),
-        };
-    }
-    let (env, default_limit) = match find(&config.name) {
-        Some(entry) => ((entry.build)()?, entry.default_time_limit),
-        None => parameterised(&config.name)
-            .ok_or_else(|| EnvError::UnknownName(config.name.clone()))??,
+        (Box::new(PomdpEnv::new(&config.name, Arc::new(model))), None)
+    } else {
+        match find(&config.name) {
+            Some(entry) => ((entry.build)()?, entry.default_time_limit),
+            None => parameterised(&config.name)
+                .ok_or_else(|| EnvError::UnknownName(config.name.clone()))??,
+        }
     };
     match config.time_limit.or(default_limit) {
         None | Some(0) => Ok(env),

@@ -5,8 +5,6 @@ use crate::device::DeviceChoice;
 use crate::progress::Progress;
 use crate::trainer::{self, TrainOptions, evaluate, files, input_spec};
 use anyhow::{Context, bail};
-use burn::module::Module;
-use burn::store::ModuleRecord;
 use clap::{Parser, Subcommand};
 use dtqn_envs::{list_envs, make_env};
 use dtqn_model::QNetworkConfig;
@@ -244,10 +242,7 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let net = match cfg.model {
         ModelKind::Dtqn => cfg.dtqn.init(&spec, cfg.seed, &device),
     };
-    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(snap.policy))
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let net =
-        net.try_load_record(record).map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))?;
+    let net = trainer::load_module(net, snap.policy)?;
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     if episodes == 0 {
         bail!("--episodes must be at least 1");

@@ -134,12 +134,7 @@ fn draw(env: &Gridverse, path: &Path) -> anyhow::Result<()> {
     };
     root.draw(&Polygon::new(tri.to_vec(), RGBColor(110, 40, 160).filled())).map_err(err)?;
     // The observed 2 × 3 window: the agent's row and the row in front, one cell to each side.
-    let ((fy, fx), (ry, rx)) = match a.orientation {
-        0 => ((-1, 0), (0, 1)),
-        1 => ((1, 0), (0, -1)),
-        2 => ((0, -1), (-1, 0)),
-        _ => ((0, 1), (1, 0)),
-    };
+    let ((fy, fx), (ry, rx)) = a.axes();
     let cells: Vec<(i32, i32)> = [(1, -1), (1, 0), (1, 1), (0, -1), (0, 0), (0, 1)]
         .iter()
         .map(|&(f, s)| (a.y + f * fy + s * ry, a.x + f * fx + s * rx))

@@ -215,8 +215,8 @@ impl<N: QNetwork> Loop<N> {
         let d = self.obs_dim;
         let step = self.env.step(a)?;
         let next = to_f32(&step.observation);
-        let current = self.episode.history[self.episode.history.len() - d..].to_vec();
-        self.replay.push(&current, a as u32, step.reward as f32, step.terminated, &next)?;
+        let current = &self.episode.history[self.episode.history.len() - d..];
+        self.replay.push(current, a as u32, step.reward as f32, step.terminated, &next)?;
         self.episode.t += 1;
         if step.done() {
             let first = self.env.reset(None);
@@ -351,7 +351,8 @@ impl<N: QNetwork> Loop<N> {
     }
 }
 
-fn load_module<N: Module>(module: N, bytes: Vec<u8>) -> anyhow::Result<N> {
+/// Loads network parameters saved in a checkpoint (burnpack bytes) into `module`.
+pub fn load_module<N: Module>(module: N, bytes: Vec<u8>) -> anyhow::Result<N> {
     let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
         .map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))?;
     module.try_load_record(record).map_err(|e| anyhow::anyhow!("checkpoint network: {e:?}"))
