@@ -1,5 +1,22 @@
-//! The paper's baseline Q-networks — DQN, DRQN, ADRQN, DARQN and ATTN — implemented against
-//! `dtqn_model::QNetwork` so the trainer runs them unchanged.
+//! The paper's baseline Q-networks (REFERENCE-BEHAVIOUR §3), all behind
+//! [`dtqn_model::QNetwork`] so that the trainer runs them unchanged:
 //!
-//! This crate holds no network yet: the baselines are the next piece of work. `dtqn train
-//! --model` accepts `dtqn` only until they land, and says so for any other name.
+//! * [`Dqn`] — no memory, one observation;
+//! * [`RecurrentQNet`] — DRQN ([`DrqnConfig`]), ADRQN ([`AdrqnConfig`], previous action
+//!   embedded) and DARQN ([`DarqnConfig`], soft attention conditioned on the LSTM state);
+//! * [`Attn`] — one attention + FFN block without LayerNorm.
+//!
+//! Every network loads the reference's PyTorch `state_dict` through
+//! [`dtqn_model::torch::FromTorch`].
+
+pub mod attn;
+pub mod dqn;
+pub mod head;
+pub mod lstm;
+pub mod recurrent;
+
+pub use attn::{Attn, AttnConfig};
+pub use dqn::{Dqn, DqnConfig};
+pub use recurrent::{
+    AdrqnConfig, DarqnConfig, DarqnInput, DrqnConfig, RecurrentQNet, RecurrentState,
+};

@@ -24,6 +24,7 @@ fn gridverse() -> InputSpec {
         obs_kind: ObsKind::Discrete { vocab_size: 23 },
         n_actions: 6,
         context_len: K,
+        pad_value: 22.0,
     }
 }
 

@@ -1,6 +1,7 @@
 //! Causal multi-head self-attention with PyTorch's packed in-projection.
 
 use crate::init::{self, ParamRng};
+use crate::torch::{StateDict, TorchError};
 use burn::module::Module;
 use burn::nn::Linear;
 use burn::tensor::activation::softmax;
@@ -49,5 +50,23 @@ impl CausalSelfAttention {
         let weights = softmax(scores, 3);
         let ctx = weights.clone().matmul(v).swap_dims(1, 2).reshape([b, l, d]);
         (self.out_proj.forward(ctx), with_weights.then_some(weights))
+    }
+}
+
+impl CausalSelfAttention {
+    /// Takes `nn.MultiheadAttention`'s `in_proj_weight/bias` and `out_proj` under `prefix`.
+    pub fn load_torch(
+        self,
+        state: &StateDict,
+        prefix: &str,
+        device: &Device,
+    ) -> Result<Self, TorchError> {
+        let w = format!("{prefix}.in_proj_weight");
+        let b = format!("{prefix}.in_proj_bias");
+        Ok(Self {
+            in_proj: state.linear_named(&self.in_proj, &w, Some(&b), device)?,
+            out_proj: state.linear(&self.out_proj, &format!("{prefix}.out_proj"), device)?,
+            n_heads: self.n_heads,
+        })
     }
 }

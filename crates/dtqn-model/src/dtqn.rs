@@ -5,6 +5,7 @@ use crate::gate::{Gate, GateKind, GruGate};
 use crate::init::{self, param_rng};
 use crate::position::{PositionEncoding, PositionKind};
 use crate::qnetwork::{InputSpec, QNetwork, QNetworkConfig};
+use crate::torch::{FromTorch, StateDict, TorchError};
 use crate::transformer::{LayerOrder, TransformerLayer};
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
@@ -192,22 +193,6 @@ impl Dtqn {
         (q, weights)
     }
 
-    /// Number of scalars the reference's `sum(p.numel())` prints: every parameter plus its
-    /// non-trainable tensors (a `k × k` causal mask per block; the zero table for `pos = none`).
-    pub fn reference_param_count(&self) -> usize {
-        let (k, d) = (self.context_len, self.head1.weight.dims()[0]);
-        let zero_table = if self.position.table.is_none() { k * d } else { 0 };
-        self.num_params() + self.layers.len() * k * k + zero_table
-    }
-
-    /// Number of trainable scalars (the sinusoidal table is fixed).
-    pub fn trainable_param_count(&self) -> usize {
-        let fixed = match (&self.position.table, self.position.kind) {
-            (Some(t), PositionKind::Sinusoidal) => t.dims().iter().product(),
-            _ => 0,
-        };
-        self.num_params() - fixed
-    }
 }
 
 impl QNetwork for Dtqn {
@@ -236,5 +221,49 @@ impl QNetwork for Dtqn {
 
     fn n_actions(&self) -> usize {
         self.n_actions
+    }
+
+    /// Every parameter plus the reference's non-trainable tensors: a `k × k` causal mask per
+    /// block, and the zero table for `pos = none`.
+    fn reference_param_count(&self) -> usize {
+        let (k, d) = (self.context_len, self.head1.weight.dims()[0]);
+        let zero_table = if self.position.table.is_none() { k * d } else { 0 };
+        self.num_params() + self.layers.len() * k * k + zero_table
+    }
+
+    /// The sinusoidal table is fixed.
+    fn trainable_param_count(&self) -> usize {
+        self.num_params() - self.position.fixed_len()
+    }
+}
+
+impl FromTorch for Dtqn {
+    /// Names as in the reference's `DTQN` module (`obs_embedding`, `position_embedding`,
+    /// `transformer_layers.{i}`, `layernorm`, `ffn.0/2`). Shared GRU gates come from layer 0.
+    fn load_torch(self, state: &StateDict, device: &Device) -> Result<Self, TorchError> {
+        let mut layers = Vec::with_capacity(self.layers.len());
+        for (i, layer) in self.layers.into_iter().enumerate() {
+            layers.push(layer.load_torch(state, &format!("transformer_layers.{i}"), device)?);
+        }
+        let mut gates = Vec::with_capacity(self.gates.len());
+        for (i, g) in self.gates.into_iter().enumerate() {
+            let p = format!("transformer_layers.{i}");
+            gates.push(GatePair {
+                attention: g.attention.load_torch(state, &format!("{p}.attn_gate"), device)?,
+                ffn: g.ffn.load_torch(state, &format!("{p}.mlp_gate"), device)?,
+            });
+        }
+        Ok(Self {
+            embedding: self.embedding.load_torch(state, "obs_embedding", device)?,
+            position: self.position.load_torch(state, "position_embedding", device)?,
+            dropout: self.dropout,
+            layers,
+            gates,
+            norm: state.layer_norm(self.norm, "layernorm", device)?,
+            head1: state.linear(&self.head1, "ffn.0", device)?,
+            head2: state.linear(&self.head2, "ffn.2", device)?,
+            context_len: self.context_len,
+            n_actions: self.n_actions,
+        })
     }
 }

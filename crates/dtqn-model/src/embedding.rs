@@ -2,6 +2,7 @@
 
 use crate::init::{self, ParamRng};
 use crate::qnetwork::ObsKind;
+use crate::torch::{StateDict, TorchError};
 use burn::module::Module;
 use burn::nn::{Embedding, Linear};
 use burn::tensor::{Device, Int, Tensor};
@@ -62,5 +63,26 @@ impl ObservationEmbedding {
             }
             Self::Continuous(proj) => proj.forward(obs),
         }
+    }
+}
+
+impl ObservationEmbedding {
+    /// Takes the parameters of the reference's `ObservationEmbedding` under `prefix`
+    /// (`{prefix}.embedding.0` table and `.2` projection; continuous: `{prefix}.embedding`).
+    pub fn load_torch(
+        self,
+        state: &StateDict,
+        prefix: &str,
+        device: &Device,
+    ) -> Result<Self, TorchError> {
+        Ok(match self {
+            Self::Discrete(e) => Self::Discrete(DiscreteEmbedding {
+                table: state.embedding(&e.table, &format!("{prefix}.embedding.0"), device)?,
+                proj: state.linear(&e.proj, &format!("{prefix}.embedding.2"), device)?,
+            }),
+            Self::Continuous(l) => {
+                Self::Continuous(state.linear(&l, &format!("{prefix}.embedding"), device)?)
+            }
+        })
     }
 }

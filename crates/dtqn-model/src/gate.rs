@@ -1,6 +1,7 @@
 //! The combine step of a transformer block (REFERENCE-BEHAVIOUR §2.4).
 
 use crate::init::{self, ParamRng};
+use crate::torch::{StateDict, TorchError};
 use burn::module::Module;
 use burn::nn::Linear;
 use burn::tensor::activation::{sigmoid, tanh};
@@ -77,5 +78,29 @@ impl Gate {
             None => x + y,
             Some(g) => g.forward(x, y),
         }
+    }
+}
+
+impl Gate {
+    /// Takes the reference's `GRUGate` under `prefix` (`w_r`, `u_r`, `w_z` with bias, …);
+    /// a residual combine has nothing to load.
+    pub fn load_torch(
+        self,
+        state: &StateDict,
+        prefix: &str,
+        device: &Device,
+    ) -> Result<Self, TorchError> {
+        let Some(g) = self.gru else { return Ok(self) };
+        let l = |lin: &Linear, name: &str| state.linear(lin, &format!("{prefix}.{name}"), device);
+        Ok(Self {
+            gru: Some(GruGate {
+                w_r: l(&g.w_r, "w_r")?,
+                u_r: l(&g.u_r, "u_r")?,
+                w_z: l(&g.w_z, "w_z")?,
+                u_z: l(&g.u_z, "u_z")?,
+                w_g: l(&g.w_g, "w_g")?,
+                u_g: l(&g.u_g, "u_g")?,
+            }),
+        })
     }
 }

@@ -18,8 +18,9 @@ pub mod gate;
 pub mod init;
 pub mod position;
 pub mod qnetwork;
+pub mod torch;
 pub mod transformer;
 pub mod update;
 
 pub use dtqn::{Dtqn, DtqnConfig};
-pub use qnetwork::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
+pub use qnetwork::{InputSpec, ObsKind, QNetwork, QNetworkConfig, Windows};

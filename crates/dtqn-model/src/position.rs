@@ -1,5 +1,6 @@
 //! Positional encodings (REFERENCE-BEHAVIOUR §2.2).
 
+use crate::torch::{StateDict, TorchError};
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -73,8 +74,34 @@ impl PositionEncoding {
         }
     }
 
+    /// Scalars of a fixed (non-trainable) table: the sinusoidal one.
+    pub fn fixed_len(&self) -> usize {
+        match (&self.table, self.kind) {
+            (Some(t), PositionKind::Sinusoidal) => t.dims().iter().product(),
+            _ => 0,
+        }
+    }
+
     /// The table `[k, d]`, if any (for the positional-encoding similarity plots).
     pub fn table(&self) -> Option<Tensor<2>> {
         self.table.as_ref().map(|t| t.val())
+    }
+}
+
+impl PositionEncoding {
+    /// Takes the reference's `position_embedding` `[1, k, d]` (learned or sinusoidal).
+    pub fn load_torch(
+        mut self,
+        state: &StateDict,
+        name: &str,
+        device: &Device,
+    ) -> Result<Self, TorchError> {
+        if let Some(t) = &self.table {
+            let [k, d] = t.dims();
+            let fixed = self.kind == PositionKind::Sinusoidal;
+            let p = Param::from_tensor(state.tensor2(name, [k, d], device)?);
+            self.table = Some(if fixed { p.set_require_grad(false) } else { p });
+        }
+        Ok(self)
     }
 }

@@ -3,6 +3,7 @@
 use crate::attention::CausalSelfAttention;
 use crate::gate::Gate;
 use crate::init::{self, ParamRng};
+use crate::torch::{StateDict, TorchError};
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
 use burn::tensor::activation::relu;
@@ -88,5 +89,26 @@ impl TransformerLayer {
                 (g2.forward(x, relu(f)), w)
             }
         }
+    }
+}
+
+impl TransformerLayer {
+    /// Takes the reference's `TransformerLayer` under `prefix` (`attention`, `layernorm1/2`,
+    /// `ffn.0/2`); its gates are loaded by the network, which may share them.
+    pub fn load_torch(
+        self,
+        state: &StateDict,
+        prefix: &str,
+        device: &Device,
+    ) -> Result<Self, TorchError> {
+        Ok(Self {
+            attention: self.attention.load_torch(state, &format!("{prefix}.attention"), device)?,
+            norm1: state.layer_norm(self.norm1, &format!("{prefix}.layernorm1"), device)?,
+            norm2: state.layer_norm(self.norm2, &format!("{prefix}.layernorm2"), device)?,
+            ffn1: state.linear(&self.ffn1, &format!("{prefix}.ffn.0"), device)?,
+            ffn2: state.linear(&self.ffn2, &format!("{prefix}.ffn.2"), device)?,
+            dropout: self.dropout,
+            order: self.order,
+        })
     }
 }

@@ -1,7 +1,7 @@
 //! One double-DQN training update (REFERENCE-BEHAVIOUR §4.4), shared by the trainer and the
 //! benchmarks: TD targets, MSE loss, backward, global gradient-norm clipping, optimizer step.
 
-use crate::qnetwork::QNetwork;
+use crate::qnetwork::{QNetwork, Windows};
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -48,6 +48,9 @@ pub struct TdBatch {
     pub dones: Tensor<2>,
     /// `[B, k]` 1 for real positions, 0 for padding.
     pub valid: Tensor<2>,
+    /// `[B, k]` the actions shifted right by one, `-1` at position 0: the previous action of
+    /// each observation in `obs` (the reference's `shift=True`).
+    pub prev_actions: Tensor<2, Int>,
 }
 
 impl TdBatch {
@@ -66,7 +69,11 @@ impl TdBatch {
         device: &Device,
     ) -> Self {
         let valid: Vec<f32> = valid.into_iter().map(|v| if v { 1.0 } else { 0.0 }).collect();
+        let prev: Vec<i64> = (0..b * k)
+            .map(|i| if i % k == 0 { -1 } else { actions[i - 1] })
+            .collect();
         Self {
+            prev_actions: Tensor::from_data(TensorData::new(prev, [b, k]), device),
             obs: Tensor::from_data(TensorData::new(obs, [b, k, d]), device),
             next_obs: Tensor::from_data(TensorData::new(next_obs, [b, k, d]), device),
             actions: Tensor::from_data(TensorData::new(actions, [b, k]), device),
@@ -219,8 +226,14 @@ pub fn td_update<N: QNetwork>(
 ) -> (N, UpdateStats) {
     let [_, k] = batch.rewards.dims();
     let plain_policy = policy.valid();
-    let q_next_policy = plain_policy.forward(batch.next_obs.clone());
-    let q_next_target = target.forward(batch.next_obs.clone());
+    // The next windows pair o_{t+1} with a_t: the unshifted actions are their previous actions.
+    let next = Windows {
+        obs: batch.next_obs.clone(),
+        prev_actions: Some(batch.actions.clone()),
+        valid: Some(batch.valid.clone()),
+    };
+    let q_next_policy = plain_policy.forward_windows(next.clone());
+    let q_next_target = target.forward_windows(next);
     let mut y = double_q_targets(
         q_next_policy,
         q_next_target,
@@ -228,8 +241,13 @@ pub fn td_update<N: QNetwork>(
         batch.dones.clone(),
         config.gamma,
     );
-    let obs = batch.obs.clone().autodiff();
-    let mut q = gather_actions(policy.forward(obs), batch.actions.clone().autodiff());
+    let windows = Windows {
+        obs: batch.obs.clone(),
+        prev_actions: Some(batch.prev_actions.clone()),
+        valid: Some(batch.valid.clone()),
+    };
+    let q_all = policy.forward_windows(windows.autodiff());
+    let mut q = gather_actions(q_all, batch.actions.clone().autodiff());
     let mut w = batch.valid.clone();
     if config.loss_positions == LossPositions::Last {
         let b = y.dims()[0];

@@ -10,6 +10,7 @@ fn gridverse_spec() -> InputSpec {
         obs_kind: ObsKind::Discrete { vocab_size: 23 },
         n_actions: 6,
         context_len: 50,
+        pad_value: 22.0,
     }
 }
 
@@ -34,6 +35,7 @@ fn parameter_counts_match_the_reference() {
         obs_kind: ObsKind::Discrete { vocab_size: 17 },
         n_actions: 4,
         context_len: 50,
+        pad_value: 16.0,
     };
     let cfg = DtqnConfig { d_model: 64, ..DtqnConfig::default() };
     assert_eq!(cfg.init(&spec, 1, &device).reference_param_count(), 113_428);

@@ -29,6 +29,7 @@ fn tiny_net() -> (InputSpec, DtqnConfig) {
         obs_kind: ObsKind::Discrete { vocab_size: 6 },
         n_actions: 2,
         context_len: 4,
+        pad_value: 5.0,
     };
     (spec, DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, ..DtqnConfig::default() })
 }

@@ -22,6 +22,8 @@ pub struct EpisodeSnapshot {
     pub history: Vec<f32>,
     /// Steps taken in the episode.
     pub t: u64,
+    /// The network's acting state (JSON; recurrent networks' hidden state and last action).
+    pub act_state: String,
 }
 
 /// Sums of update statistics over the current evaluation period.
@@ -72,16 +74,15 @@ pub struct Snapshot {
     pub replay: ReplayBuffer,
 }
 
-/// Writes `snapshot` to `path` atomically.
-pub fn save(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
-    let payload = postcard::to_stdvec(snapshot).context("encoding the checkpoint")?;
+/// Writes `magic + CRC + payload` to `path` atomically (write, sync, rename).
+fn write_framed(path: &Path, magic: &[u8; 8], payload: &[u8]) -> anyhow::Result<()> {
     let tmp = path.with_extension("tmp");
     {
         let mut f =
             std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(MAGIC)?;
-        f.write_all(&crc32fast::hash(&payload).to_le_bytes())?;
-        f.write_all(&payload)?;
+        f.write_all(magic)?;
+        f.write_all(&crc32fast::hash(payload).to_le_bytes())?;
+        f.write_all(payload)?;
         f.sync_all()?;
     }
     std::fs::rename(&tmp, path)
@@ -89,17 +90,67 @@ pub fn save(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Reads a checkpoint, rejecting files that are truncated, corrupt or not checkpoints.
-pub fn load(path: &Path) -> anyhow::Result<Snapshot> {
+/// Reads a framed file: its magic and its CRC-checked payload.
+fn read_framed(path: &Path) -> anyhow::Result<([u8; 8], Vec<u8>)> {
     let bytes =
         std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
-    if bytes.len() < 12 || &bytes[..8] != MAGIC {
+    if bytes.len() < 12 || (&bytes[..8] != MAGIC && &bytes[..8] != POLICY_MAGIC) {
         bail!("{} is not a dtqn checkpoint", path.display());
     }
     let crc = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-    let payload = &bytes[12..];
-    if crc32fast::hash(payload) != crc {
+    if crc32fast::hash(&bytes[12..]) != crc {
         bail!("checkpoint {} is corrupt (checksum mismatch)", path.display());
     }
-    postcard::from_bytes(payload).with_context(|| format!("decoding checkpoint {}", path.display()))
+    Ok((bytes[..8].try_into().expect("8 bytes"), bytes[12..].to_vec()))
+}
+
+/// Writes `snapshot` to `path` atomically.
+pub fn save(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
+    let payload = postcard::to_stdvec(snapshot).context("encoding the checkpoint")?;
+    write_framed(path, MAGIC, &payload)
+}
+
+/// Reads a checkpoint, rejecting files that are truncated, corrupt or not checkpoints.
+pub fn load(path: &Path) -> anyhow::Result<Snapshot> {
+    let (magic, payload) = read_framed(path)?;
+    if &magic != MAGIC {
+        bail!("{} is a policy file, not a training checkpoint (it cannot be resumed)", path.display());
+    }
+    postcard::from_bytes(&payload)
+        .with_context(|| format!("decoding checkpoint {}", path.display()))
+}
+
+const POLICY_MAGIC: &[u8; 8] = b"DTQNPOL1";
+
+/// A policy alone: the configuration that builds its network, and its weights.
+#[derive(Serialize, Deserialize)]
+pub struct PolicyFile {
+    /// The resolved configuration (network, domain, evaluation protocol).
+    pub config_toml: String,
+    /// Network weights (burnpack bytes).
+    pub weights: Vec<u8>,
+    /// The training step it was saved after (`None` for an imported policy).
+    pub step_done: Option<u64>,
+}
+
+/// Writes a policy file (`dtqn import-torch`), atomically.
+pub fn save_policy(path: &Path, config_toml: &str, weights: Vec<u8>) -> anyhow::Result<()> {
+    let policy = PolicyFile { config_toml: config_toml.into(), weights, step_done: None };
+    let payload = postcard::to_stdvec(&policy).context("encoding the policy")?;
+    write_framed(path, POLICY_MAGIC, &payload)
+}
+
+/// Reads the policy of a training checkpoint or of a policy file.
+pub fn load_policy(path: &Path) -> anyhow::Result<PolicyFile> {
+    let (magic, payload) = read_framed(path)?;
+    let decode = || format!("decoding {}", path.display());
+    if &magic == POLICY_MAGIC {
+        return postcard::from_bytes(&payload).with_context(decode);
+    }
+    let snap: Snapshot = postcard::from_bytes(&payload).with_context(decode)?;
+    Ok(PolicyFile {
+        config_toml: snap.config_toml,
+        weights: snap.policy,
+        step_done: Some(snap.step_done),
+    })
 }

@@ -3,11 +3,14 @@
 use crate::config::{ModelKind, PRESETS, RunConfig, paper_config, preset};
 use crate::device::DeviceChoice;
 use crate::progress::Progress;
-use crate::trainer::{self, TrainOptions, evaluate, files, input_spec};
+use crate::networks::{NetworkChoice, WithNetwork, with_network};
+use crate::trainer::{self, EvalOutcome, TrainOptions, evaluate, files, input_spec};
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
+use dtqn_baselines::DarqnInput;
 use dtqn_envs::{list_envs, make_env};
-use dtqn_model::QNetworkConfig;
+use dtqn_model::{QNetwork, QNetworkConfig};
+use dtqn_model::torch::FromTorch;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
@@ -51,6 +54,30 @@ enum Command {
         #[arg(long)]
         png: Option<PathBuf>,
     },
+    /// Compare our networks with the reference's: load `CASE.pt` beside each `CASE.json`, run
+    /// the recorded inputs and check every recorded output.
+    Parity {
+        /// Case files (`.json` or `.json.gz`), or a directory / its `INDEX.json` (every case
+        /// listed there).
+        #[arg(required = true)]
+        cases: Vec<PathBuf>,
+        /// Backend.
+        #[arg(long, value_enum, default_value_t = DeviceChoice::Flex)]
+        device: DeviceChoice,
+    },
+    /// Print a network's parameter counts (`total` as the reference prints it, `trainable`).
+    Params(NetworkArgs),
+    /// Convert a policy trained with the reference (`torch.save(state_dict)`) into a policy file
+    /// that `dtqn eval --checkpoint` runs.
+    ImportTorch {
+        /// The reference's `.pt` file.
+        file: PathBuf,
+        #[command(flatten)]
+        network: NetworkArgs,
+        /// Where to write the policy.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Replay episodes recorded from the original Python environments (`.jsonl`, or `.jsonl.gz`)
     /// and check every observation, reward, flag and success.
     Conformance {
@@ -65,7 +92,7 @@ struct TrainArgs {
     /// Environment name or reference alias (see `dtqn envs`).
     #[arg(long)]
     env: Option<String>,
-    /// Network: dtqn.
+    /// Network: dtqn, dqn, drqn, adrqn, darqn or attn (case-insensitive).
     #[arg(long)]
     model: Option<String>,
     /// Seed [default: 1, or the preset's].
@@ -86,6 +113,19 @@ struct TrainArgs {
     /// Backend.
     #[arg(long, value_enum)]
     device: Option<DeviceChoice>,
+    #[command(flatten)]
+    variant: VariantArgs,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// DTQN variant flags (also config fields), shared by `train`, `params` and `import-torch`.
+#[derive(clap::Args, Debug, Default)]
+struct VariantArgs {
     /// DTQN combine step: residual (the paper) or gru (GTrXL gate, shared by all layers as the
     /// reference does).
     #[arg(long, value_parser = ["residual", "gru"])]
@@ -93,18 +133,70 @@ struct TrainArgs {
     /// DTQN identity-map reordering (pre-LayerNorm).
     #[arg(long)]
     identity: bool,
-    /// DTQN positional encoding.
+    /// Positional encoding (DTQN, ATTN).
     #[arg(long, value_parser = ["learned", "sin", "none"])]
     pos: Option<String>,
     /// Train on the last position of each window only (the paper's ablation).
     #[arg(long)]
     last_only: bool,
-    /// Continue the run in --out from its last checkpoint.
+    /// DARQN: feed the LSTM the attention-weighted features (Sorokin et al.) instead of the
+    /// weights themselves (the reference).
     #[arg(long)]
-    resume: bool,
-    /// No progress output.
-    #[arg(long, short)]
-    quiet: bool,
+    darqn_weighted: bool,
+}
+
+impl VariantArgs {
+    fn apply(&self, cfg: &mut RunConfig) {
+        if let Some(g) = &self.gate {
+            cfg.network.gate = if g == "gru" { GateKind::Gru } else { GateKind::Residual };
+        }
+        if self.identity {
+            cfg.network.layer_order = LayerOrder::IdentityMap;
+        }
+        if let Some(p) = &self.pos {
+            cfg.network.position = match p.as_str() {
+                "sin" => PositionKind::Sinusoidal,
+                "none" => PositionKind::None,
+                _ => PositionKind::Learned,
+            };
+        }
+        if self.last_only {
+            cfg.train.loss_positions = LossPositions::Last;
+        }
+        if self.darqn_weighted {
+            cfg.baselines.darqn_input = DarqnInput::Weighted;
+        }
+    }
+}
+
+/// A network for a domain at the paper's settings: `--env`, `--model` and variant flags.
+#[derive(clap::Args, Debug)]
+struct NetworkArgs {
+    /// Environment name or reference alias (see `dtqn envs`).
+    #[arg(long)]
+    env: String,
+    /// Network: dtqn, dqn, drqn, adrqn, darqn or attn.
+    #[arg(long, default_value = "dtqn")]
+    model: String,
+    /// A TOML file overlaid on the paper's settings (e.g. another d_model).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[command(flatten)]
+    variant: VariantArgs,
+}
+
+impl NetworkArgs {
+    fn resolve(&self) -> anyhow::Result<RunConfig> {
+        let mut cfg = paper_config(&self.env)?;
+        if let Some(path) = &self.config {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            cfg = cfg.overlay_toml(&text, &path.display().to_string())?;
+        }
+        cfg.model = ModelKind::parse(&self.model)?;
+        self.variant.apply(&mut cfg);
+        cfg.resolve()
+    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -150,22 +242,7 @@ fn resolve_train(args: &TrainArgs) -> anyhow::Result<(RunConfig, PathBuf)> {
     if let Some(d) = args.device {
         cfg.device = d;
     }
-    if let Some(g) = &args.gate {
-        cfg.dtqn.gate = if g == "gru" { GateKind::Gru } else { GateKind::Residual };
-    }
-    if args.identity {
-        cfg.dtqn.layer_order = LayerOrder::IdentityMap;
-    }
-    if let Some(p) = &args.pos {
-        cfg.dtqn.position = match p.as_str() {
-            "sin" => PositionKind::Sinusoidal,
-            "none" => PositionKind::None,
-            _ => PositionKind::Learned,
-        };
-    }
-    if args.last_only {
-        cfg.train.loss_positions = LossPositions::Last;
-    }
+    args.variant.apply(&mut cfg);
     let cfg = cfg.resolve()?;
     let out = args.out.clone().unwrap_or_else(|| {
         let name = args.preset.clone().unwrap_or_else(|| cfg.env.name.clone());
@@ -231,26 +308,21 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     } else {
         args.checkpoint.clone()
     };
-    let snap = crate::checkpoint::load(&path)?;
-    let mut cfg = RunConfig::from_toml(&snap.config_toml, &path.display().to_string())?;
+    let policy = crate::checkpoint::load_policy(&path)?;
+    let mut cfg = RunConfig::from_toml(&policy.config_toml, &path.display().to_string())?;
     if let Some(d) = args.device {
         cfg.device = d;
     }
-    let device = cfg.device.device()?;
-    let mut env = make_env(&cfg.env)?;
-    let spec = input_spec(env.as_ref(), cfg.train.context_len);
-    let net = match cfg.model {
-        ModelKind::Dtqn => cfg.dtqn.init(&spec, cfg.seed, &device),
-    };
-    let net = trainer::load_module(net, snap.policy)?;
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let cap = cfg.eval.max_steps_without_limit.unwrap_or(5_000);
-    let o =
-        evaluate(&net, env.as_mut(), episodes, cap, Some(args.seed.unwrap_or(cfg.seed)), &device)?;
-    println!("checkpoint: {} (after step {})", path.display(), snap.step_done);
+    let seed = args.seed.unwrap_or(cfg.seed);
+    let o = with_network(&NetworkChoice::of(&cfg), EvalJob { cfg: &cfg, weights: policy.weights, episodes, seed })?;
+    match policy.step_done {
+        Some(step) => println!("checkpoint: {} (after step {step})", path.display()),
+        None => println!("policy: {} (imported)", path.display()),
+    }
     println!("episodes: {episodes}");
     println!("success_rate: {:.4}", o.success_rate);
     println!("return: {:.4}", o.mean_return);
@@ -258,24 +330,10 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn read_text(path: &std::path::Path) -> anyhow::Result<String> {
-    use std::io::Read;
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    if path.extension().is_some_and(|e| e == "gz") {
-        let mut text = String::new();
-        flate2::read::GzDecoder::new(bytes.as_slice())
-            .read_to_string(&mut text)
-            .with_context(|| format!("decompressing {}", path.display()))?;
-        Ok(text)
-    } else {
-        String::from_utf8(bytes).with_context(|| format!("{} is not UTF-8 text", path.display()))
-    }
-}
-
 fn cmd_conformance(files: &[PathBuf]) -> anyhow::Result<()> {
     let (mut passed, mut failed) = (0, 0);
     for path in files {
-        let report = dtqn_envs::conformance::replay_jsonl(&read_text(path)?)
+        let report = dtqn_envs::conformance::replay_jsonl(&crate::read_maybe_gz(path)?)
             .with_context(|| path.display().to_string())?;
         println!(
             "{}: {} episodes, {} passed, {} failed",
@@ -297,6 +355,91 @@ fn cmd_conformance(files: &[PathBuf]) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn cmd_parity(cases: &[PathBuf], device: DeviceChoice) -> anyhow::Result<()> {
+    let device = device.device()?;
+    let cases = crate::parity::expand_cases(cases)?;
+    let (mut passed, mut failed) = (0, 0);
+    for path in &cases {
+        if cases.len() > 1 {
+            println!("{}", path.display());
+        }
+        for line in crate::parity::run_case(path, &device)
+            .with_context(|| format!("parity case {}", path.display()))?
+        {
+            println!("{line}");
+            if line.ok() { passed += 1 } else { failed += 1 }
+        }
+    }
+    println!("{passed} passed, {failed} failed");
+    if failed > 0 {
+        bail!("{failed} outputs differ from the reference");
+    }
+    Ok(())
+}
+
+/// Builds the network of a config and reports its parameter counts.
+struct CountJob<'a>(&'a RunConfig);
+
+impl WithNetwork for CountJob<'_> {
+    type Output = anyhow::Result<(usize, usize)>;
+
+    fn run<C>(self, net_cfg: C) -> Self::Output
+    where
+        C: QNetworkConfig,
+        C::Network: FromTorch,
+    {
+        let cfg = self.0;
+        let env = make_env(&cfg.env)?;
+        let spec = input_spec(env.as_ref(), cfg.train.context_len);
+        let net = net_cfg.init(&spec, cfg.seed, &burn::tensor::Device::flex());
+        Ok((net.reference_param_count(), net.trainable_param_count()))
+    }
+}
+
+fn cmd_params(args: &NetworkArgs) -> anyhow::Result<()> {
+    let cfg = args.resolve()?;
+    let (total, trainable) = with_network(&NetworkChoice::of(&cfg), CountJob(&cfg))?;
+    println!("total: {total}");
+    println!("trainable: {trainable}");
+    Ok(())
+}
+
+/// Loads a reference `state_dict` into the config's network and returns its weights.
+struct ImportJob<'a> {
+    cfg: &'a RunConfig,
+    file: &'a std::path::Path,
+}
+
+impl WithNetwork for ImportJob<'_> {
+    type Output = anyhow::Result<Vec<u8>>;
+
+    fn run<C>(self, net_cfg: C) -> Self::Output
+    where
+        C: QNetworkConfig,
+        C::Network: FromTorch,
+    {
+        use burn::module::Module;
+        let cfg = self.cfg;
+        let device = burn::tensor::Device::flex();
+        let env = make_env(&cfg.env)?;
+        let spec = input_spec(env.as_ref(), cfg.train.context_len);
+        let state = crate::load_state_dict(self.file)?;
+        let net = net_cfg
+            .init(&spec, cfg.seed, &device)
+            .load_torch(&state, &device)
+            .with_context(|| format!("{} does not fit --model {} --env {}", self.file.display(), cfg.model.name(), cfg.env.name))?;
+        net.into_record().into_bytes().map(|b| b.to_vec()).map_err(|e| anyhow::anyhow!("{e:?}"))
+    }
+}
+
+fn cmd_import_torch(file: &std::path::Path, args: &NetworkArgs, out: &std::path::Path) -> anyhow::Result<()> {
+    let cfg = args.resolve()?;
+    let weights = with_network(&NetworkChoice::of(&cfg), ImportJob { cfg: &cfg, file })?;
+    crate::checkpoint::save_policy(out, &cfg.to_toml(), weights)?;
+    println!("wrote {} ({} on {}); run it with `dtqn eval --checkpoint {}`", out.display(), cfg.model.name(), cfg.env.name, out.display());
+    Ok(())
+}
+
 /// Parses the command line and runs it.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -312,6 +455,9 @@ pub fn main() -> ExitCode {
         }
         Command::Eval(a) => cmd_eval(a),
         Command::Conformance { files } => cmd_conformance(&files),
+        Command::Parity { cases, device } => cmd_parity(&cases, device),
+        Command::Params(a) => cmd_params(&a),
+        Command::ImportTorch { file, network, out } => cmd_import_torch(&file, &network, &out),
         Command::Render { env, seed, typed, max_steps, png } => match png {
             Some(path) => crate::render::gridverse_png(&env, seed, &path)
                 .map(|()| println!("wrote {}", path.display())),
@@ -324,5 +470,31 @@ pub fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Loads a policy's weights into the run's network and evaluates it.
+struct EvalJob<'a> {
+    cfg: &'a RunConfig,
+    weights: Vec<u8>,
+    episodes: usize,
+    seed: u64,
+}
+
+impl WithNetwork for EvalJob<'_> {
+    type Output = anyhow::Result<EvalOutcome>;
+
+    fn run<C>(self, net_cfg: C) -> Self::Output
+    where
+        C: QNetworkConfig,
+        C::Network: FromTorch,
+    {
+        let cfg = self.cfg;
+        let device = cfg.device.device()?;
+        let mut env = make_env(&cfg.env)?;
+        let spec = input_spec(env.as_ref(), cfg.train.context_len);
+        let net = trainer::load_module(net_cfg.init(&spec, cfg.seed, &device), self.weights)?;
+        let cap = cfg.eval.max_steps_without_limit.unwrap_or(5_000);
+        evaluate(&net, env.as_mut(), self.episodes, cap, Some(self.seed), &device)
     }
 }

@@ -5,6 +5,7 @@ use crate::device::DeviceChoice;
 use crate::schedule::ScheduleKind;
 use anyhow::{Context, bail};
 use dtqn_envs::{EnvConfig, make_env, registry::canonical_name};
+use dtqn_baselines::DarqnInput;
 use dtqn_model::DtqnConfig;
 use dtqn_model::update::LossPositions;
 use serde::{Deserialize, Serialize};
@@ -16,14 +17,49 @@ pub enum ModelKind {
     /// Deep Transformer Q-Network.
     #[default]
     Dtqn,
+    /// No memory: one observation (context length 1).
+    Dqn,
+    /// LSTM over the episode.
+    Drqn,
+    /// LSTM with the previous action embedded.
+    Adrqn,
+    /// LSTM with soft attention over the embedding.
+    Darqn,
+    /// One attention + FFN block, no LayerNorm.
+    Attn,
+}
+
+impl ModelKind {
+    /// Every model, in the order `--model` lists them.
+    pub const ALL: [ModelKind; 6] = [
+        ModelKind::Dtqn,
+        ModelKind::Dqn,
+        ModelKind::Drqn,
+        ModelKind::Adrqn,
+        ModelKind::Darqn,
+        ModelKind::Attn,
+    ];
+
+    /// The lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Dtqn => "dtqn",
+            Self::Dqn => "dqn",
+            Self::Drqn => "drqn",
+            Self::Adrqn => "adrqn",
+            Self::Darqn => "darqn",
+            Self::Attn => "attn",
+        }
+    }
 }
 
 impl ModelKind {
     /// Parses a `--model` value (case-insensitive).
     pub fn parse(name: &str) -> anyhow::Result<Self> {
-        match name.to_ascii_lowercase().as_str() {
-            "dtqn" => Ok(Self::Dtqn),
-            other => bail!("unknown model `{other}`; available: dtqn"),
+        let lower = name.to_ascii_lowercase();
+        match Self::ALL.into_iter().find(|m| m.name() == lower) {
+            Some(m) => Ok(m),
+            None => bail!("unknown model `{name}`; available: dtqn, dqn, drqn, adrqn, darqn, attn"),
         }
     }
 }
@@ -147,9 +183,13 @@ pub struct RunConfig {
     pub model: ModelKind,
     /// Domain.
     pub env: EnvConfig,
-    /// DTQN hyperparameters.
+    /// Network sizes and DTQN variants (`[network]`, also read as `[dtqn]`). The baselines
+    /// take `d_model`, `obs_embed_per_dim` and (ATTN) `n_heads` and `position` from it.
+    #[serde(default, alias = "dtqn")]
+    pub network: DtqnConfig,
+    /// Options of the baseline networks.
     #[serde(default)]
-    pub dtqn: DtqnConfig,
+    pub baselines: BaselineOptions,
     /// Replay, optimiser, loss.
     #[serde(default)]
     pub train: TrainConfig,
@@ -164,6 +204,15 @@ pub struct RunConfig {
     pub checkpoint: CheckpointConfig,
 }
 
+/// Options only some baselines read.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BaselineOptions {
+    /// What DARQN's LSTM receives: the attention `weights` (the reference, default) or the
+    /// `weighted` features (Sorokin et al.).
+    pub darqn_input: DarqnInput,
+}
+
 /// The paper's configuration for a domain: its hyperparameters with `d_model` 64 for Hallway,
 /// HeavenHell and Car Flag and 128 for the others (REFERENCE-BEHAVIOUR §1.3).
 pub fn paper_config(env_name: &str) -> anyhow::Result<RunConfig> {
@@ -176,7 +225,8 @@ pub fn paper_config(env_name: &str) -> anyhow::Result<RunConfig> {
         device: DeviceChoice::Flex,
         model: ModelKind::Dtqn,
         env: EnvConfig::new(name),
-        dtqn: DtqnConfig { d_model, ..DtqnConfig::default() },
+        network: DtqnConfig { d_model, ..DtqnConfig::default() },
+        baselines: BaselineOptions::default(),
         train: TrainConfig::default(),
         exploration: ExplorationConfig::default(),
         eval: EvalConfig::default(),
@@ -196,7 +246,7 @@ pub struct Preset {
 fn demo() -> RunConfig {
     let mut c = paper_config("cue-corridor-6").expect("registered");
     c.steps = 6_000;
-    c.dtqn = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
+    c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
     c.train.prefill_steps = 1_000;
     c.train.context_len = 10;
     c.train.buffer_capacity = 20_000;
@@ -221,7 +271,7 @@ fn smoke_heavenhell() -> RunConfig {
     let mut c = paper_config("heavenhell").expect("registered");
     c.steps = 100_000;
     c.env.time_limit = Some(50);
-    c.dtqn = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
+    c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
     c.train.prefill_steps = 5_000;
     c.train.context_len = 50;
     c.train.buffer_capacity = 100_000;
@@ -244,7 +294,7 @@ fn smoke_heavenhell() -> RunConfig {
 fn smoke_memory_cards() -> RunConfig {
     let mut c = paper_config("memory-cards").expect("registered");
     c.steps = 40_000;
-    c.dtqn = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
+    c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
     c.train.prefill_steps = 5_000;
     c.train.buffer_capacity = 100_000;
     c.exploration = ExplorationConfig {
@@ -315,7 +365,14 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
 impl RunConfig {
     /// Overlays a TOML document (`text`, read from `origin`) on this config.
     pub fn overlay_toml(&self, text: &str, origin: &str) -> anyhow::Result<Self> {
-        let over: toml::Table = toml::from_str(text).with_context(|| format!("config {origin}"))?;
+        let mut over: toml::Table =
+            toml::from_str(text).with_context(|| format!("config {origin}"))?;
+        if let Some(section) = over.remove("dtqn") {
+            if over.contains_key("network") {
+                bail!("config {origin}: give either [network] or its old name [dtqn], not both");
+            }
+            over.insert("network".into(), section);
+        }
         let mut base = toml::Table::try_from(self).context("serialising the base config")?;
         merge(&mut base, over);
         let merged = toml::to_string(&base).context("serialising the merged config")?;
@@ -339,6 +396,10 @@ impl RunConfig {
         self.env.name = canonical_name(&self.env.name)?;
         self.env.time_limit = Some(env.spec().max_episode_steps.unwrap_or(0));
         self.exploration.duration.get_or_insert((self.steps / 10).max(1));
+        if self.model == ModelKind::Dqn {
+            // DQN learns from single transitions: its buffer holds windows of one step.
+            self.train.context_len = 1;
+        }
         self.eval.max_steps_without_limit.get_or_insert(100 * self.train.context_len as u64);
         self.validate()?;
         Ok(self)
@@ -374,7 +435,7 @@ impl RunConfig {
             "eval.max_steps_without_limit must be at least 1",
         )?;
         check(self.checkpoint.every_evals >= 1, "checkpoint.every_evals must be at least 1")?;
-        self.dtqn.validate().map_err(|e| anyhow::anyhow!("invalid config: dtqn: {e}"))?;
+        self.network.validate().map_err(|e| anyhow::anyhow!("invalid config: network: {e}"))?;
         Ok(())
     }
 }
@@ -394,11 +455,11 @@ mod tests {
     #[test]
     fn paper_defaults_per_domain() {
         let c = paper_config("Memory-5-v0").unwrap().resolve().unwrap();
-        assert_eq!(c.dtqn.d_model, 128);
+        assert_eq!(c.network.d_model, 128);
         assert_eq!(c.env.time_limit, Some(50));
         assert_eq!(c.exploration.duration, Some(200_000));
         assert_eq!(c.eval.max_steps_without_limit, Some(5_000));
-        assert_eq!(paper_config("heavenhell").unwrap().dtqn.d_model, 64);
+        assert_eq!(paper_config("heavenhell").unwrap().network.d_model, 64);
     }
 
     #[test]
@@ -409,8 +470,8 @@ mod tests {
                 assert_eq!(c.env.name, info.name, "{name}");
             }
         }
-        assert_eq!(paper_config("DiscreteCarFlag-v0").unwrap().dtqn.d_model, 64);
-        assert_eq!(paper_config("gv_memory.9x9.yaml").unwrap().dtqn.d_model, 128);
+        assert_eq!(paper_config("DiscreteCarFlag-v0").unwrap().network.d_model, 64);
+        assert_eq!(paper_config("gv_memory.9x9.yaml").unwrap().network.d_model, 128);
     }
 
     #[test]
@@ -430,7 +491,7 @@ mod tests {
         c.train.gamma = 1.5;
         assert!(c.resolve().unwrap_err().to_string().contains("gamma"));
         let mut c = paper_config("heavenhell").unwrap();
-        c.dtqn.n_heads = 5;
+        c.network.n_heads = 5;
         assert!(c.resolve().is_err());
         assert!(paper_config("nope").is_err());
         assert!(preset("nope").unwrap_err().to_string().contains("available"));

@@ -8,6 +8,8 @@ pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod device;
+pub mod networks;
+pub mod parity;
 pub mod progress;
 pub mod render;
 pub mod schedule;
@@ -15,3 +17,36 @@ pub mod trainer;
 
 pub use config::{RunConfig, paper_config, preset};
 pub use trainer::{TrainOptions, TrainSummary, train};
+
+use anyhow::Context;
+
+/// Reads a text file, gunzipping it when its name ends in `.gz`.
+pub fn read_maybe_gz(path: &std::path::Path) -> anyhow::Result<String> {
+    let bytes = read_bytes_maybe_gz(path)?;
+    String::from_utf8(bytes).with_context(|| format!("{} is not UTF-8 text", path.display()))
+}
+
+/// Reads a file, gunzipping it when its name ends in `.gz`.
+pub fn read_bytes_maybe_gz(path: &std::path::Path) -> anyhow::Result<Vec<u8>> {
+    use std::io::Read;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if path.extension().is_none_or(|e| e != "gz") {
+        return Ok(bytes);
+    }
+    let mut out = Vec::new();
+    flate2::read::GzDecoder::new(bytes.as_slice())
+        .read_to_end(&mut out)
+        .with_context(|| format!("decompressing {}", path.display()))?;
+    Ok(out)
+}
+
+/// Loads a PyTorch `state_dict` (`.pt`, or `.pt.gz` as the repository stores its test cases).
+pub fn load_state_dict(path: &std::path::Path) -> anyhow::Result<dtqn_model::torch::StateDict> {
+    if path.extension().is_none_or(|e| e != "gz") {
+        return Ok(dtqn_model::torch::StateDict::load(path)?);
+    }
+    let mut tmp = tempfile::NamedTempFile::new().context("a temporary file")?;
+    std::io::Write::write_all(&mut tmp, &read_bytes_maybe_gz(path)?)?;
+    Ok(dtqn_model::torch::StateDict::load(tmp.path())
+        .with_context(|| format!("reading {}", path.display()))?)
+}

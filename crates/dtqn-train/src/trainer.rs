@@ -11,7 +11,8 @@
 //! ```
 
 use crate::checkpoint::{self, EpisodeSnapshot, LossSums, Snapshot};
-use crate::config::{ModelKind, RunConfig};
+use crate::config::RunConfig;
+use crate::networks::{NetworkChoice, WithNetwork, with_network};
 use crate::progress::Progress;
 use crate::schedule::Epsilon;
 use anyhow::{Context, bail};
@@ -22,6 +23,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use dtqn_analysis::{EvalRecord, LossRecord, RunningMean, truncate_csv_after_step};
 use dtqn_envs::{Environment, make_env};
 use dtqn_model::update::{TdBatch, UpdateConfig, td_update};
+use dtqn_model::torch::FromTorch;
 use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
 use dtqn_replay::{ReplayBuffer, ReplayRng, SequenceBatch};
 use rand::{Rng, SeedableRng};
@@ -76,6 +78,7 @@ pub fn input_spec(env: &dyn Environment, context_len: usize) -> InputSpec {
         },
         n_actions: spec.n_actions,
         context_len,
+        pad_value: spec.observation.padding().into_iter().fold(f64::NEG_INFINITY, f64::max) as f32,
     }
 }
 
@@ -94,17 +97,19 @@ fn to_f32(obs: &[f64]) -> Vec<f32> {
     obs.iter().map(|&x| x as f32).collect()
 }
 
-/// Greedy action of `net` on `history` (the last ≤ k observations, flattened).
-pub fn greedy_action<N: QNetwork>(
+/// Q-values of `net` for the newest step of `history` (the last ≤ k observations, flattened),
+/// and the next acting state.
+pub fn act_q<N: QNetwork>(
     net: &N,
     history: &[f32],
     obs_dim: usize,
+    state: N::State,
     device: &Device,
-) -> usize {
+) -> (Vec<f32>, N::State) {
     let l = history.len() / obs_dim;
     let x = Tensor::<3>::from_data(TensorData::new(history.to_vec(), [1, l, obs_dim]), device);
-    let (q, _) = net.act(x, net.initial_state(device));
-    argmax(&q.into_data().try_to_vec::<f32>().expect("f32 Q-values"))
+    let (q, state) = net.act(x, state);
+    (q.into_data().try_to_vec::<f32>().expect("f32 Q-values"), state)
 }
 
 /// Appends `obs` to a flattened history, keeping the last `k` observations.
@@ -147,8 +152,12 @@ pub fn evaluate<N: QNetwork>(
         let mut ret = 0.0f64;
         let mut last_success = None;
         let mut len = 0;
+        let mut state = net.initial_state(device);
         while len < cap {
-            let a = greedy_action(net, &history, obs_dim, device);
+            let (q, next) = act_q(net, &history, obs_dim, state, device);
+            let a = argmax(&q);
+            state = next;
+            net.record_action(&mut state, a);
             let step = env.step(a)?;
             ret += step.reward;
             last_success = step.success;
@@ -185,6 +194,7 @@ struct Loop<N: QNetwork> {
     replay_rng: ReplayRng,
     epsilon: Epsilon,
     episode: EpisodeSnapshot,
+    act_state: N::State,
     eval_means: [RunningMean; 3],
     evals_done: u64,
     loss_sums: LossSums,
@@ -207,6 +217,24 @@ impl<N: QNetwork> Loop<N> {
         self.episode.history.clear();
         push_history(&mut self.episode.history, &to_f32(first), self.cfg.train.context_len);
         self.episode.t = 0;
+        self.act_state = self.policy.initial_state(&self.device);
+    }
+
+    /// The ε-greedy action; recurrent networks run their forward on random steps too, so that
+    /// their state follows the episode (as the reference's DRQN agent does).
+    fn choose_action(&mut self) -> usize {
+        let random = self.explore_rng.random::<f64>() < self.epsilon.value();
+        let mut a = if random { Some(self.explore_rng.random_range(0..self.n_actions)) } else { None };
+        if a.is_none() || self.policy.acts_every_step() {
+            let plain = self.policy.valid();
+            let state = std::mem::replace(&mut self.act_state, plain.initial_state(&self.device));
+            let (q, next) = act_q(&plain, &self.episode.history, self.obs_dim, state, &self.device);
+            self.act_state = next;
+            a.get_or_insert(argmax(&q));
+        }
+        let a = a.expect("chosen");
+        self.policy.record_action(&mut self.act_state, a);
+        a
     }
 
     /// One environment step with action `a`, stored in the buffer.
@@ -339,7 +367,10 @@ impl<N: QNetwork> Loop<N> {
             env_state: self.env.save_state().to_string(),
             eval_env_state: self.eval_env.save_state().to_string(),
             eval_env_seeded: self.eval_env_seeded,
-            episode: self.episode.clone(),
+            episode: EpisodeSnapshot {
+                act_state: serde_json::to_string(&self.act_state)?,
+                ..self.episode.clone()
+            },
             eval_means: self.eval_means.clone(),
             evals_done: self.evals_done,
             loss_sums: self.loss_sums.clone(),
@@ -361,8 +392,24 @@ pub fn load_module<N: Module>(module: N, bytes: Vec<u8>) -> anyhow::Result<N> {
 /// Trains (or resumes) the run described by `cfg` in directory `out`.
 pub fn train(cfg: &RunConfig, out: &Path, options: &TrainOptions) -> anyhow::Result<TrainSummary> {
     let cfg = cfg.clone().resolve()?;
-    match cfg.model {
-        ModelKind::Dtqn => train_with(cfg.dtqn.clone(), cfg, out, options),
+    with_network(&NetworkChoice::of(&cfg), TrainJob { cfg: &cfg, out, options })
+}
+
+struct TrainJob<'a> {
+    cfg: &'a RunConfig,
+    out: &'a Path,
+    options: &'a TrainOptions,
+}
+
+impl WithNetwork for TrainJob<'_> {
+    type Output = anyhow::Result<TrainSummary>;
+
+    fn run<C>(self, net_cfg: C) -> Self::Output
+    where
+        C: QNetworkConfig,
+        C::Network: FromTorch,
+    {
+        train_with(net_cfg, self.cfg.clone(), self.out, self.options)
     }
 }
 
@@ -418,6 +465,7 @@ fn train_with<C: QNetworkConfig>(
     let pad: Vec<f32> = to_f32(&env.spec().observation.padding());
     let policy = net_cfg.init(&spec, cfg.seed, &ad_device);
     let target = policy.valid();
+    let act_state = policy.initial_state(&device);
     let update_cfg = UpdateConfig {
         gamma: cfg.train.gamma,
         lr: cfg.train.lr,
@@ -448,7 +496,8 @@ fn train_with<C: QNetworkConfig>(
             cfg.exploration.end,
             cfg.exploration.duration.expect("resolved"),
         ),
-        episode: EpisodeSnapshot { history: Vec::new(), t: 0 },
+        episode: EpisodeSnapshot { history: Vec::new(), t: 0, act_state: String::new() },
+        act_state,
         eval_means: std::array::from_fn(|_| RunningMean::new(cfg.eval.running_mean_window)),
         evals_done: 0,
         loss_sums: LossSums::default(),
@@ -488,6 +537,8 @@ fn train_with<C: QNetworkConfig>(
         lp.explore_rng = snap.explore_rng;
         lp.replay_rng = snap.replay_rng;
         lp.epsilon = snap.epsilon;
+        lp.act_state = serde_json::from_str(&snap.episode.act_state)
+            .context("checkpoint acting state")?;
         lp.episode = snap.episode;
         lp.eval_means = snap.eval_means;
         lp.evals_done = snap.evals_done;
@@ -526,13 +577,8 @@ fn train_with<C: QNetworkConfig>(
     let loop_start = Instant::now();
     let mut last_success = None;
     for step in first_step..steps {
-        // Act: the ε draw comes first; no forward pass on random steps (as the reference).
-        let a = if lp.explore_rng.random::<f64>() < lp.epsilon.value() {
-            lp.explore_rng.random_range(0..lp.n_actions)
-        } else {
-            let plain = lp.policy.valid();
-            greedy_action(&plain, &lp.episode.history, lp.obs_dim, &lp.device)
-        };
+        // Act: the ε draw comes first; window networks skip the forward on random steps.
+        let a = lp.choose_action();
         lp.env_step(a)?;
         lp.epsilon.anneal();
         lp.update();

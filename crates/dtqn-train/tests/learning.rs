@@ -54,15 +54,15 @@ fn every_dtqn_variant_trains_without_nan_and_reduces_the_loss() {
     use dtqn_model::update::LossPositions;
     type Variant = (&'static str, fn(&mut dtqn_train::RunConfig));
     let variants: [Variant; 6] = [
-        ("gru", |c| c.dtqn.gate = GateKind::Gru),
+        ("gru", |c| c.network.gate = GateKind::Gru),
         ("gru-gtrxl", |c| {
-            c.dtqn.gate = GateKind::Gru;
-            c.dtqn.gate_sharing = dtqn_model::dtqn::GateSharing::PerLayerGtrxl;
-            c.dtqn.n_layers = 2;
+            c.network.gate = GateKind::Gru;
+            c.network.gate_sharing = dtqn_model::dtqn::GateSharing::PerLayerGtrxl;
+            c.network.n_layers = 2;
         }),
-        ("identity", |c| c.dtqn.layer_order = LayerOrder::IdentityMap),
-        ("sin", |c| c.dtqn.position = PositionKind::Sinusoidal),
-        ("none", |c| c.dtqn.position = PositionKind::None),
+        ("identity", |c| c.network.layer_order = LayerOrder::IdentityMap),
+        ("sin", |c| c.network.position = PositionKind::Sinusoidal),
+        ("none", |c| c.network.position = PositionKind::None),
         ("last-only", |c| c.train.loss_positions = LossPositions::Last),
     ];
     for (name, apply) in variants {
