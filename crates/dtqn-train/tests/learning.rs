@@ -6,6 +6,7 @@
 
 mod common;
 
+use dtqn_train::config::ModelKind;
 use dtqn_train::progress::Progress;
 use dtqn_train::{TrainOptions, train};
 
@@ -29,7 +30,7 @@ fn dtqn_solves_the_cue_corridor() {
 fn memoryless_agent_stays_at_chance_level() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = common::tiny(2_000);
-    cfg.train.context_len = 1; // DQN-style: one observation, no memory
+    cfg.model = ModelKind::Dqn; // one observation, no memory
     cfg.eval.episodes = 50;
     let s = train(
         &cfg,
@@ -83,4 +84,48 @@ fn every_dtqn_variant_trains_without_nan_and_reduces_the_loss() {
         );
         assert!(losses.last().unwrap().td_error < losses[1].td_error, "{name}: {losses:?}");
     }
+}
+
+/// Trains `cfg` quietly in a fresh directory and returns its loss rows.
+fn losses_of(cfg: &dtqn_train::RunConfig) -> (Vec<dtqn_analysis::LossRecord>, Vec<dtqn_analysis::EvalRecord>) {
+    let dir = tempfile::tempdir().unwrap();
+    let s = train(cfg, dir.path(), &TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() })
+        .unwrap();
+    (dtqn_analysis::read_csv(&dir.path().join("losses.csv")).unwrap(), s.evaluations)
+}
+
+#[test]
+fn every_baseline_trains_through_the_same_trainer() {
+    use dtqn_baselines::DarqnInput;
+    let runs: [(&str, ModelKind, DarqnInput); 6] = [
+        ("dqn", ModelKind::Dqn, DarqnInput::Weights),
+        ("drqn", ModelKind::Drqn, DarqnInput::Weights),
+        ("adrqn", ModelKind::Adrqn, DarqnInput::Weights),
+        ("darqn", ModelKind::Darqn, DarqnInput::Weights),
+        ("darqn-weighted", ModelKind::Darqn, DarqnInput::Weighted),
+        ("attn", ModelKind::Attn, DarqnInput::Weights),
+    ];
+    for (name, model, input) in runs {
+        let mut cfg = common::tiny(1_200);
+        cfg.model = model;
+        cfg.baselines.darqn_input = input;
+        let (losses, _) = losses_of(&cfg);
+        assert!(
+            losses.iter().all(|l| l.td_error.is_finite() && l.q_mean.is_finite()),
+            "{name}: {losses:?}"
+        );
+        assert!(losses.last().unwrap().td_error < losses[1].td_error, "{name}: {losses:?}");
+    }
+}
+
+/// DRQN's memory is its LSTM state, carried through the episode while acting: it solves the task
+/// too (ATTN, without LayerNorm, stays near chance at this budget; only its smoke run is tested).
+#[test]
+fn drqn_solves_the_cue_corridor() {
+    let mut cfg = common::tiny(2_000);
+    cfg.model = ModelKind::Drqn;
+    cfg.eval.episodes = 50;
+    let (_, evals) = losses_of(&cfg);
+    let last = evals.last().unwrap();
+    assert!(last.success_rate >= 0.9, "{evals:?}");
 }

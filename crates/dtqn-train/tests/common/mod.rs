@@ -11,7 +11,7 @@ use dtqn_train::{RunConfig, paper_config};
 pub fn tiny(steps: u64) -> RunConfig {
     let mut c = paper_config("cue-corridor").unwrap();
     c.steps = steps;
-    c.dtqn = DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
+    c.network = DtqnConfig { d_model: 16, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
     c.train.prefill_steps = 500;
     c.train.context_len = 6;
     c.train.buffer_capacity = 10_000;
