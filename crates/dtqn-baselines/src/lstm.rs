@@ -34,7 +34,10 @@ pub struct LstmCarry {
 impl LstmCarry {
     /// The zero state.
     pub fn zeros(batch: usize, hidden: usize, device: &Device) -> Self {
-        Self { h: Tensor::zeros([batch, hidden], device), c: Tensor::zeros([batch, hidden], device) }
+        Self {
+            h: Tensor::zeros([batch, hidden], device),
+            c: Tensor::zeros([batch, hidden], device),
+        }
     }
 }
 
@@ -115,8 +118,16 @@ impl Lstm {
                 g4,
                 device,
             )?),
-            bias_ih: Param::from_tensor(state.tensor1(&format!("{prefix}.bias_ih_l0"), g4, device)?),
-            bias_hh: Param::from_tensor(state.tensor1(&format!("{prefix}.bias_hh_l0"), g4, device)?),
+            bias_ih: Param::from_tensor(state.tensor1(
+                &format!("{prefix}.bias_ih_l0"),
+                g4,
+                device,
+            )?),
+            bias_hh: Param::from_tensor(state.tensor1(
+                &format!("{prefix}.bias_hh_l0"),
+                g4,
+                device,
+            )?),
         })
     }
 }

@@ -164,9 +164,8 @@ fn build(
     let rng = &mut param_rng(seed);
     let embedding =
         ObservationEmbedding::new(&spec.obs_kind, spec.obs_dim, per_dim, d, rng, device);
-    let action_embedding = parts
-        .action_embed
-        .then(|| init::embedding(rng, spec.n_actions, ACTION_EMBED, device));
+    let action_embedding =
+        parts.action_embed.then(|| init::embedding(rng, spec.n_actions, ACTION_EMBED, device));
     let attention = parts.attention.map(|form| SoftAttention::new(rng, d, form, device));
     let width = if parts.action_embed { d + ACTION_EMBED } else { d };
     RecurrentQNet {
@@ -312,12 +311,16 @@ impl QNetwork for RecurrentQNet {
         let device = history.device();
         let last = history.slice([0..1, l - 1..l, 0..d]);
         let prev = self.action_embedding.as_ref().map(|_| {
-            Tensor::<2, Int>::from_data(TensorData::new(vec![state.prev_action as i64], [1, 1]), &device)
+            Tensor::<2, Int>::from_data(
+                TensorData::new(vec![state.prev_action as i64], [1, 1]),
+                &device,
+            )
         });
         let x = self.inputs(last, prev);
         let (out, carry) = self.recur(x, self.carry_from(&state, &device));
         let q = self.head.forward(out).reshape([self.n_actions]);
-        let next = RecurrentState { h: host(carry.h), c: host(carry.c), prev_action: state.prev_action };
+        let next =
+            RecurrentState { h: host(carry.h), c: host(carry.c), prev_action: state.prev_action };
         (q, next)
     }
 

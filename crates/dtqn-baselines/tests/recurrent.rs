@@ -73,9 +73,15 @@ fn weights() -> Weights {
 
 fn state_dict(w: &Weights) -> StateDict {
     let m = |name: &str, m: &Mat| {
-        (name.to_string(), vec![m.len(), m[0].len()], m.iter().flatten().map(|&x| x as f32).collect())
+        (
+            name.to_string(),
+            vec![m.len(), m[0].len()],
+            m.iter().flatten().map(|&x| x as f32).collect(),
+        )
     };
-    let v = |name: &str, v: &[f64]| (name.to_string(), vec![v.len()], v.iter().map(|&x| x as f32).collect());
+    let v = |name: &str, v: &[f64]| {
+        (name.to_string(), vec![v.len()], v.iter().map(|&x| x as f32).collect())
+    };
     StateDict::from_tensors([
         m("obs_embed.embedding.weight", &w.emb),
         v("obs_embed.embedding.bias", &w.emb_b),
@@ -98,7 +104,9 @@ fn state_dict(w: &Weights) -> StateDict {
 fn affine(m: &Mat, x: &[f64], b: Option<&[f64]>) -> Vec<f64> {
     m.iter()
         .enumerate()
-        .map(|(i, row)| row.iter().zip(x).map(|(a, b)| a * b).sum::<f64>() + b.map_or(0.0, |b| b[i]))
+        .map(|(i, row)| {
+            row.iter().zip(x).map(|(a, b)| a * b).sum::<f64>() + b.map_or(0.0, |b| b[i])
+        })
         .collect()
 }
 
@@ -133,7 +141,8 @@ fn darqn_by_hand(w: &Weights, obs: &[[f64; OBS]], form: DarqnInput) -> Vec<Vec<f
             c[j] = f * c[j] + i * gg;
             h[j] = o * c[j].tanh();
         }
-        let hidden: Vec<f64> = affine(&w.h1, &h, Some(&w.h1_b)).iter().map(|v| v.max(0.0)).collect();
+        let hidden: Vec<f64> =
+            affine(&w.h1, &h, Some(&w.h1_b)).iter().map(|v| v.max(0.0)).collect();
         qs.push(affine(&w.h2, &hidden, Some(&w.h2_b)));
     }
     qs
@@ -189,10 +198,14 @@ fn darqn_matches_its_equations_in_both_forms_batched_and_stepwise() {
 fn darqn_ignores_padding_and_drqn_fills_it() {
     let device = Device::flex();
     let obs = obs_tensor(&observations(), &device);
-    let valid = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 1.0, 0.0, 0.0, 0.0], [1, L]), &device);
+    let valid =
+        Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 1.0, 0.0, 0.0, 0.0], [1, L]), &device);
     let windows = Windows { obs: obs.clone(), prev_actions: None, valid: Some(valid) };
-    let darqn = DarqnConfig { d_model: 4, obs_embed_per_dim: 8, input: DarqnInput::Weights }
-        .init(&spec(), 1, &device);
+    let darqn = DarqnConfig { d_model: 4, obs_embed_per_dim: 8, input: DarqnInput::Weights }.init(
+        &spec(),
+        1,
+        &device,
+    );
     assert_eq!(host(darqn.forward_windows(windows.clone())), host(darqn.forward(obs.clone())));
     let drqn = DrqnConfig { d_model: 4, obs_embed_per_dim: 8 }.init(&spec(), 1, &device);
     let (filled, plain) = (host(drqn.forward_windows(windows)), host(drqn.forward(obs)));
@@ -205,8 +218,11 @@ fn darqn_ignores_padding_and_drqn_fills_it() {
 #[test]
 fn adrqn_acting_with_recorded_actions_equals_the_shifted_training_pass() {
     let device = Device::flex();
-    let net = AdrqnConfig { d_model: 4, obs_embed_per_dim: 8, reference_batch: 32 }
-        .init(&spec(), 2, &device);
+    let net = AdrqnConfig { d_model: 4, obs_embed_per_dim: 8, reference_batch: 32 }.init(
+        &spec(),
+        2,
+        &device,
+    );
     let obs = observations();
     let actions = [1i64, 0, 1, 1, 0];
     // Training: previous actions shifted right; position 0 has none (the zero vector).
@@ -227,7 +243,8 @@ fn adrqn_acting_with_recorded_actions_equals_the_shifted_training_pass() {
     }
     // From step 1 on, both see the same previous actions; at step 0 acting sees action 0 where
     // training sees the zero vector (the reference's mismatch), so the first Q-vector differs.
-    let diff = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+    let diff =
+        |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
     assert!(diff(&trained[..A], &acted[..A]) > 1e-7);
     assert_eq!(s.prev_action, 0);
     // The state after step 0 differs too, so later steps are compared on a fresh pass that also

@@ -11,7 +11,6 @@ use burn::tensor::{Device, Tensor, TensorData};
 use criterion::{Criterion, criterion_main};
 use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
 use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetwork, QNetworkConfig};
-use rand::{Rng, SeedableRng};
 use std::time::Duration;
 
 const B: usize = 32;
@@ -28,24 +27,6 @@ fn gridverse() -> InputSpec {
     }
 }
 
-fn batch(device: &Device) -> TdBatch {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let obs: Vec<f32> = (0..B * K * D).map(|_| rng.random_range(2..15) as f32).collect();
-    let next: Vec<f32> = (0..B * K * D).map(|_| rng.random_range(2..15) as f32).collect();
-    TdBatch::from_vecs(
-        B,
-        K,
-        D,
-        obs,
-        next,
-        (0..B * K).map(|_| rng.random_range(0..6)).collect(),
-        (0..B * K).map(|_| -0.05).collect(),
-        (0..B * K).map(|i| if i % 17 == 0 { 1.0 } else { 0.0 }).collect(),
-        vec![true; B * K],
-        device,
-    )
-}
-
 fn bench(c: &mut Criterion) {
     let device = Device::flex();
     let ad = device.clone().autodiff();
@@ -53,7 +34,7 @@ fn bench(c: &mut Criterion) {
     let mut policy = Some(cfg.init(&gridverse(), 1, &ad));
     let target = cfg.init(&gridverse(), 2, &device);
     let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
-    let batch = batch(&device);
+    let batch = TdBatch::synthetic(B, K, D, 6, 0, &device);
     let ucfg = UpdateConfig {
         gamma: 0.99,
         lr: 3e-4,

@@ -192,7 +192,6 @@ impl Dtqn {
         let q = self.head2.forward(relu(self.head1.forward(self.norm.forward(x))));
         (q, weights)
     }
-
 }
 
 impl QNetwork for Dtqn {

@@ -116,7 +116,12 @@ impl StateDict {
     }
 
     /// A rank-1 tensor.
-    pub fn tensor1(&self, name: &str, len: usize, device: &Device) -> Result<Tensor<1>, TorchError> {
+    pub fn tensor1(
+        &self,
+        name: &str,
+        len: usize,
+        device: &Device,
+    ) -> Result<Tensor<1>, TorchError> {
         Ok(Tensor::from_data(TensorData::new(self.values(name, &[len])?, [len]), device))
     }
 
@@ -178,7 +183,11 @@ impl StateDict {
     ) -> Result<Embedding, TorchError> {
         let [v, d] = emb.weight.dims();
         Ok(Embedding {
-            weight: Param::from_tensor(self.tensor2(&format!("{prefix}.weight"), [v, d], device)?),
+            weight: Param::from_tensor(self.tensor2(
+                &format!("{prefix}.weight"),
+                [v, d],
+                device,
+            )?),
         })
     }
 
@@ -192,7 +201,8 @@ impl StateDict {
         let [d] = ln.gamma.dims();
         ln.gamma = Param::from_tensor(self.tensor1(&format!("{prefix}.weight"), d, device)?);
         if ln.beta.is_some() {
-            ln.beta = Some(Param::from_tensor(self.tensor1(&format!("{prefix}.bias"), d, device)?));
+            ln.beta =
+                Some(Param::from_tensor(self.tensor1(&format!("{prefix}.bias"), d, device)?));
         }
         Ok(ln)
     }

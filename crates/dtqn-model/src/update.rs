@@ -69,9 +69,8 @@ impl TdBatch {
         device: &Device,
     ) -> Self {
         let valid: Vec<f32> = valid.into_iter().map(|v| if v { 1.0 } else { 0.0 }).collect();
-        let prev: Vec<i64> = (0..b * k)
-            .map(|i| if i % k == 0 { -1 } else { actions[i - 1] })
-            .collect();
+        let prev: Vec<i64> =
+            (0..b * k).map(|i| if i % k == 0 { -1 } else { actions[i - 1] }).collect();
         Self {
             prev_actions: Tensor::from_data(TensorData::new(prev, [b, k]), device),
             obs: Tensor::from_data(TensorData::new(obs, [b, k, d]), device),
@@ -81,6 +80,38 @@ impl TdBatch {
             dones: Tensor::from_data(TensorData::new(dones, [b, k]), device),
             valid: Tensor::from_data(TensorData::new(valid, [b, k]), device),
         }
+    }
+}
+
+impl TdBatch {
+    /// A batch of random full windows for benchmarks: integer features in `2..15`, reward
+    /// −0.05, every 17th step terminal, no padding.
+    pub fn synthetic(
+        b: usize,
+        k: usize,
+        d: usize,
+        n_actions: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Self {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut feats =
+            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(2..15) as f32).collect() };
+        let (obs, next) = (feats(b * k * d), feats(b * k * d));
+        let actions = (0..b * k).map(|_| rng.random_range(0..n_actions as i64)).collect();
+        Self::from_vecs(
+            b,
+            k,
+            d,
+            obs,
+            next,
+            actions,
+            vec![-0.05; b * k],
+            (0..b * k).map(|i| if i % 17 == 0 { 1.0 } else { 0.0 }).collect(),
+            vec![true; b * k],
+            device,
+        )
     }
 }
 

@@ -114,7 +114,10 @@ pub fn save(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
 pub fn load(path: &Path) -> anyhow::Result<Snapshot> {
     let (magic, payload) = read_framed(path)?;
     if &magic != MAGIC {
-        bail!("{} is a policy file, not a training checkpoint (it cannot be resumed)", path.display());
+        bail!(
+            "{} is a policy file, not a training checkpoint (it cannot be resumed)",
+            path.display()
+        );
     }
     postcard::from_bytes(&payload)
         .with_context(|| format!("decoding checkpoint {}", path.display()))

@@ -2,19 +2,19 @@
 
 use crate::config::{ModelKind, PRESETS, RunConfig, paper_config, preset};
 use crate::device::DeviceChoice;
-use crate::progress::Progress;
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
+use crate::progress::Progress;
 use crate::trainer::{self, EvalOutcome, TrainOptions, evaluate, files, input_spec};
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use dtqn_baselines::DarqnInput;
 use dtqn_envs::{list_envs, make_env};
-use dtqn_model::{QNetwork, QNetworkConfig};
-use dtqn_model::torch::FromTorch;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
+use dtqn_model::torch::FromTorch;
 use dtqn_model::transformer::LayerOrder;
 use dtqn_model::update::LossPositions;
+use dtqn_model::{QNetwork, QNetworkConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -318,7 +318,10 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
         bail!("--episodes must be at least 1");
     }
     let seed = args.seed.unwrap_or(cfg.seed);
-    let o = with_network(&NetworkChoice::of(&cfg), EvalJob { cfg: &cfg, weights: policy.weights, episodes, seed })?;
+    let o = with_network(
+        &NetworkChoice::of(&cfg),
+        EvalJob { cfg: &cfg, weights: policy.weights, episodes, seed },
+    )?;
     match policy.step_done {
         Some(step) => println!("checkpoint: {} (after step {step})", path.display()),
         None => println!("policy: {} (imported)", path.display()),
@@ -424,19 +427,35 @@ impl WithNetwork for ImportJob<'_> {
         let env = make_env(&cfg.env)?;
         let spec = input_spec(env.as_ref(), cfg.train.context_len);
         let state = crate::load_state_dict(self.file)?;
-        let net = net_cfg
-            .init(&spec, cfg.seed, &device)
-            .load_torch(&state, &device)
-            .with_context(|| format!("{} does not fit --model {} --env {}", self.file.display(), cfg.model.name(), cfg.env.name))?;
+        let net = net_cfg.init(&spec, cfg.seed, &device).load_torch(&state, &device).with_context(
+            || {
+                format!(
+                    "{} does not fit --model {} --env {}",
+                    self.file.display(),
+                    cfg.model.name(),
+                    cfg.env.name
+                )
+            },
+        )?;
         net.into_record().into_bytes().map(|b| b.to_vec()).map_err(|e| anyhow::anyhow!("{e:?}"))
     }
 }
 
-fn cmd_import_torch(file: &std::path::Path, args: &NetworkArgs, out: &std::path::Path) -> anyhow::Result<()> {
+fn cmd_import_torch(
+    file: &std::path::Path,
+    args: &NetworkArgs,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
     let cfg = args.resolve()?;
     let weights = with_network(&NetworkChoice::of(&cfg), ImportJob { cfg: &cfg, file })?;
     crate::checkpoint::save_policy(out, &cfg.to_toml(), weights)?;
-    println!("wrote {} ({} on {}); run it with `dtqn eval --checkpoint {}`", out.display(), cfg.model.name(), cfg.env.name, out.display());
+    println!(
+        "wrote {} ({} on {}); run it with `dtqn eval --checkpoint {}`",
+        out.display(),
+        cfg.model.name(),
+        cfg.env.name,
+        out.display()
+    );
     Ok(())
 }
 

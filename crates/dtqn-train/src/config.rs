@@ -4,8 +4,8 @@
 use crate::device::DeviceChoice;
 use crate::schedule::ScheduleKind;
 use anyhow::{Context, bail};
-use dtqn_envs::{EnvConfig, make_env, registry::canonical_name};
 use dtqn_baselines::DarqnInput;
+use dtqn_envs::{EnvConfig, make_env, registry::canonical_name};
 use dtqn_model::DtqnConfig;
 use dtqn_model::update::LossPositions;
 use serde::{Deserialize, Serialize};

@@ -5,8 +5,8 @@
 //! configuration of the model the run names.
 
 use crate::config::{BaselineOptions, ModelKind, RunConfig};
-use dtqn_model::DtqnConfig;
 use dtqn_baselines::{AdrqnConfig, AttnConfig, DarqnConfig, DqnConfig, DrqnConfig};
+use dtqn_model::DtqnConfig;
 use dtqn_model::QNetworkConfig;
 use dtqn_model::torch::FromTorch;
 
@@ -51,33 +51,27 @@ pub fn with_network<J: WithNetwork>(choice: &NetworkChoice, job: J) -> J::Output
     let n = &choice.network;
     match choice.model {
         ModelKind::Dtqn => job.run(n.clone()),
-        ModelKind::Dqn => job.run(
-            DqnConfig { d_model: n.d_model, obs_embed_per_dim: n.obs_embed_per_dim },
-        ),
-        ModelKind::Drqn => job.run(
-            DrqnConfig { d_model: n.d_model, obs_embed_per_dim: n.obs_embed_per_dim },
-        ),
-        ModelKind::Adrqn => job.run(
-            AdrqnConfig {
-                d_model: n.d_model,
-                obs_embed_per_dim: n.obs_embed_per_dim,
-                reference_batch: choice.batch_size,
-            },
-        ),
-        ModelKind::Darqn => job.run(
-            DarqnConfig {
-                d_model: n.d_model,
-                obs_embed_per_dim: n.obs_embed_per_dim,
-                input: choice.baselines.darqn_input,
-            },
-        ),
-        ModelKind::Attn => job.run(
-            AttnConfig {
-                d_model: n.d_model,
-                n_heads: n.n_heads,
-                obs_embed_per_dim: n.obs_embed_per_dim,
-                position: n.position,
-            },
-        ),
+        ModelKind::Dqn => {
+            job.run(DqnConfig { d_model: n.d_model, obs_embed_per_dim: n.obs_embed_per_dim })
+        }
+        ModelKind::Drqn => {
+            job.run(DrqnConfig { d_model: n.d_model, obs_embed_per_dim: n.obs_embed_per_dim })
+        }
+        ModelKind::Adrqn => job.run(AdrqnConfig {
+            d_model: n.d_model,
+            obs_embed_per_dim: n.obs_embed_per_dim,
+            reference_batch: choice.batch_size,
+        }),
+        ModelKind::Darqn => job.run(DarqnConfig {
+            d_model: n.d_model,
+            obs_embed_per_dim: n.obs_embed_per_dim,
+            input: choice.baselines.darqn_input,
+        }),
+        ModelKind::Attn => job.run(AttnConfig {
+            d_model: n.d_model,
+            n_heads: n.n_heads,
+            obs_embed_per_dim: n.obs_embed_per_dim,
+            position: n.position,
+        }),
     }
 }

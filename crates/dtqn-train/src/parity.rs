@@ -100,7 +100,8 @@ impl ParityCase {
     /// Reads `CASE.json`.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
         let text = crate::read_maybe_gz(path)?;
-        serde_json::from_str(&text).with_context(|| format!("{}: not a parity case", path.display()))
+        serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a parity case", path.display()))
     }
 
     /// The network this case was recorded from.
@@ -202,8 +203,10 @@ impl WithNetwork for ParityJob<'_> {
             .map(|i| if i % l < case.episode_lengths[i / l] { 1.0 } else { 0.0 })
             .collect();
         let prev_actions = case.actions.as_ref().map(|a| {
-            let shifted: Vec<i64> =
-                a.iter().flat_map(|row| std::iter::once(-1).chain(row[..l - 1].iter().copied())).collect();
+            let shifted: Vec<i64> = a
+                .iter()
+                .flat_map(|row| std::iter::once(-1).chain(row[..l - 1].iter().copied()))
+                .collect();
             Tensor::<2, Int>::from_data(TensorData::new(shifted, [b, l]), dev)
         });
         let windows = Windows {
@@ -286,9 +289,8 @@ pub fn expand_cases(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for p in paths {
         let index = if p.is_dir() { Some(p.join("INDEX.json")) } else { None };
-        let index = index.or_else(|| {
-            (p.file_name().is_some_and(|n| n == "INDEX.json")).then(|| p.clone())
-        });
+        let index =
+            index.or_else(|| (p.file_name().is_some_and(|n| n == "INDEX.json")).then(|| p.clone()));
         let Some(index) = index else {
             out.push(p.clone());
             continue;

@@ -22,8 +22,8 @@ use burn::store::ModuleRecord;
 use burn::tensor::{Device, Tensor, TensorData};
 use dtqn_analysis::{EvalRecord, LossRecord, RunningMean, truncate_csv_after_step};
 use dtqn_envs::{Environment, make_env};
-use dtqn_model::update::{TdBatch, UpdateConfig, td_update};
 use dtqn_model::torch::FromTorch;
+use dtqn_model::update::{TdBatch, UpdateConfig, td_update};
 use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
 use dtqn_replay::{ReplayBuffer, ReplayRng, SequenceBatch};
 use rand::{Rng, SeedableRng};
@@ -224,7 +224,8 @@ impl<N: QNetwork> Loop<N> {
     /// their state follows the episode (as the reference's DRQN agent does).
     fn choose_action(&mut self) -> usize {
         let random = self.explore_rng.random::<f64>() < self.epsilon.value();
-        let mut a = if random { Some(self.explore_rng.random_range(0..self.n_actions)) } else { None };
+        let mut a =
+            if random { Some(self.explore_rng.random_range(0..self.n_actions)) } else { None };
         if a.is_none() || self.policy.acts_every_step() {
             let plain = self.policy.valid();
             let state = std::mem::replace(&mut self.act_state, plain.initial_state(&self.device));
@@ -537,8 +538,8 @@ fn train_with<C: QNetworkConfig>(
         lp.explore_rng = snap.explore_rng;
         lp.replay_rng = snap.replay_rng;
         lp.epsilon = snap.epsilon;
-        lp.act_state = serde_json::from_str(&snap.episode.act_state)
-            .context("checkpoint acting state")?;
+        lp.act_state =
+            serde_json::from_str(&snap.episode.act_state).context("checkpoint acting state")?;
         lp.episode = snap.episode;
         lp.eval_means = snap.eval_means;
         lp.evals_done = snap.evals_done;

@@ -87,10 +87,16 @@ fn every_dtqn_variant_trains_without_nan_and_reduces_the_loss() {
 }
 
 /// Trains `cfg` quietly in a fresh directory and returns its loss rows.
-fn losses_of(cfg: &dtqn_train::RunConfig) -> (Vec<dtqn_analysis::LossRecord>, Vec<dtqn_analysis::EvalRecord>) {
+fn losses_of(
+    cfg: &dtqn_train::RunConfig,
+) -> (Vec<dtqn_analysis::LossRecord>, Vec<dtqn_analysis::EvalRecord>) {
     let dir = tempfile::tempdir().unwrap();
-    let s = train(cfg, dir.path(), &TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() })
-        .unwrap();
+    let s = train(
+        cfg,
+        dir.path(),
+        &TrainOptions { progress: Progress::Quiet, ..TrainOptions::default() },
+    )
+    .unwrap();
     (dtqn_analysis::read_csv(&dir.path().join("losses.csv")).unwrap(), s.evaluations)
 }
 

@@ -119,8 +119,7 @@ fn an_imported_reference_policy_runs_in_eval() {
     let (ok, out, err) = dtqn(&[&args[..], &["--out", pol.to_str().unwrap()]].concat());
     assert!(ok, "{err}");
     assert!(out.contains("dtqn eval --checkpoint"), "{out}");
-    let (ok, out, err) =
-        dtqn(&["eval", "--checkpoint", pol.to_str().unwrap(), "--episodes", "2"]);
+    let (ok, out, err) = dtqn(&["eval", "--checkpoint", pol.to_str().unwrap(), "--episodes", "2"]);
     assert!(ok, "{err}");
     assert!(out.contains("policy:") && out.contains("success_rate:"), "{out}");
 
@@ -136,13 +135,25 @@ fn an_imported_reference_policy_runs_in_eval() {
     assert!(err.contains("does not fit --model drqn") && err.contains("obs_embed"), "{err}");
     // Another domain: shapes differ.
     let (ok, _, err) = dtqn(&[
-        "import-torch", pt.to_str().unwrap(), "--env", "gv-memory-5x5", "--out", pol.to_str().unwrap(),
+        "import-torch",
+        pt.to_str().unwrap(),
+        "--env",
+        "gv-memory-5x5",
+        "--out",
+        pol.to_str().unwrap(),
     ]);
     assert!(!ok && err.contains("has shape"), "{err}");
     // Not a state_dict at all.
     let junk = dir.path().join("junk.pt");
     std::fs::write(&junk, b"not a pickle").unwrap();
-    let (ok, _, err) = dtqn(&["import-torch", junk.to_str().unwrap(), "--env", "heavenhell", "--out", pol.to_str().unwrap()]);
+    let (ok, _, err) = dtqn(&[
+        "import-torch",
+        junk.to_str().unwrap(),
+        "--env",
+        "heavenhell",
+        "--out",
+        pol.to_str().unwrap(),
+    ]);
     assert!(!ok && err.contains("not a readable PyTorch state_dict"), "{err}");
     // A policy file cannot be resumed as a training run.
     let err = dtqn_train::checkpoint::load(&pol).err().unwrap().to_string();
