@@ -47,6 +47,6 @@ pub fn load_state_dict(path: &std::path::Path) -> anyhow::Result<dtqn_model::tor
     }
     let mut tmp = tempfile::NamedTempFile::new().context("a temporary file")?;
     std::io::Write::write_all(&mut tmp, &read_bytes_maybe_gz(path)?)?;
-    Ok(dtqn_model::torch::StateDict::load(tmp.path())
-        .with_context(|| format!("reading {}", path.display()))?)
+    dtqn_model::torch::StateDict::load(tmp.path())
+        .with_context(|| format!("reading {}", path.display()))
 }
