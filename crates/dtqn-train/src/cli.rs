@@ -13,7 +13,6 @@ use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::torch::FromTorch;
 use dtqn_model::transformer::LayerOrder;
-use dtqn_model::update::LossPositions;
 use dtqn_model::{QNetwork, QNetworkConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -161,7 +160,7 @@ impl VariantArgs {
             };
         }
         if self.last_only {
-            cfg.train.loss_positions = LossPositions::Last;
+            cfg.train.intermediate_q = false;
         }
         if self.darqn_weighted {
             cfg.baselines.darqn_input = DarqnInput::Weighted;

@@ -7,7 +7,6 @@ use anyhow::{Context, bail};
 use dtqn_baselines::DarqnInput;
 use dtqn_envs::{EnvConfig, make_env, registry::canonical_name};
 use dtqn_model::DtqnConfig;
-use dtqn_model::update::LossPositions;
 use serde::{Deserialize, Serialize};
 
 /// Which network is trained.
@@ -86,8 +85,9 @@ pub struct TrainConfig {
     pub max_grad_norm: f32,
     /// Steps between hard copies of the policy into the target network (also at step 0).
     pub target_update_period: u64,
-    /// `all` = intermediate Q-values (the paper), `last` = last position only.
-    pub loss_positions: LossPositions,
+    /// `true`: the loss covers every position's Q-value (the paper's intermediate Q-value
+    /// prediction); `false`: the last position only (the reference's `--history` ablation).
+    pub intermediate_q: bool,
     /// Exclude padded positions from the loss (the reference includes them with target 0).
     pub mask_padding: bool,
 }
@@ -104,7 +104,7 @@ impl Default for TrainConfig {
             gamma: 0.99,
             max_grad_norm: 1.0,
             target_update_period: 10_000,
-            loss_positions: LossPositions::All,
+            intermediate_q: true,
             mask_padding: false,
         }
     }

@@ -23,7 +23,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use dtqn_analysis::{EvalRecord, LossRecord, RunningMean, truncate_csv_after_step};
 use dtqn_envs::{Environment, make_env};
 use dtqn_model::torch::FromTorch;
-use dtqn_model::update::{TdBatch, UpdateConfig, td_update};
+use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
 use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
 use dtqn_replay::{ReplayBuffer, ReplayRng, SequenceBatch};
 use rand::{Rng, SeedableRng};
@@ -471,7 +471,11 @@ fn train_with<C: QNetworkConfig>(
         gamma: cfg.train.gamma,
         lr: cfg.train.lr,
         max_grad_norm: Some(cfg.train.max_grad_norm),
-        loss_positions: cfg.train.loss_positions,
+        loss_positions: if cfg.train.intermediate_q {
+            LossPositions::All
+        } else {
+            LossPositions::Last
+        },
         mask_padding: cfg.train.mask_padding,
     };
     let seed = cfg.seed;

@@ -215,7 +215,7 @@ fn variant_flags_reach_the_resolved_config() {
         "gate = \"gru\"",
         "layer_order = \"identity_map\"",
         "position = \"sinusoidal\"",
-        "loss_positions = \"last\"",
+        "intermediate_q = false",
     ] {
         assert!(text.contains(needle), "{needle} missing in {text}");
     }

@@ -28,18 +28,40 @@ fn same_seed_same_results_other_seed_other_results() {
     assert_ne!(la, std::fs::read_to_string(c.path().join("losses.csv")).unwrap());
 }
 
+/// Also for the recurrent networks, whose acting state (LSTM state, previous action) is part of
+/// the checkpoint.
 #[test]
 fn resumed_run_equals_uninterrupted_run_in_process() {
+    use dtqn_train::config::ModelKind;
+    for model in [ModelKind::Dtqn, ModelKind::Drqn, ModelKind::Adrqn] {
+        resume_equals_uninterrupted(model);
+    }
+}
+
+fn resume_equals_uninterrupted(model: dtqn_train::config::ModelKind) {
     let (full, part) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let mut cfg = common::tiny(1_000);
-    cfg.checkpoint.every_evals = 2; // checkpoints after the evaluations at steps 200, 600
+    cfg.model = model;
+    // Evaluations at steps 0, 203, 406, …; checkpoints after every second one (203, 609). The
+    // corridor's episodes last 5 steps and prefill is 500, so step 203 ends mid-episode: the
+    // checkpoint must carry the open episode's acting state.
+    cfg.eval.period = 203;
+    cfg.checkpoint.every_evals = 2;
     train(&cfg, full.path(), &quiet()).unwrap();
-    // Stop after step 500: the row of step 400 was written after the last checkpoint (200).
+    // Stop after step 500: the row of step 406 was written after the last checkpoint (203).
     let stop = TrainOptions { stop_after_step: Some(500), ..quiet() };
     train(&cfg, part.path(), &stop).unwrap();
     assert!(!part.path().join("finished.json").exists());
     let rows = std::fs::read_to_string(part.path().join("results.csv")).unwrap();
-    assert_eq!(rows.lines().count(), 4, "header + steps 0, 200, 400");
+    assert_eq!(rows.lines().count(), 4, "header + steps 0, 203, 406");
+    let snap = dtqn_train::checkpoint::load(&part.path().join("checkpoint.bin")).unwrap();
+    assert_eq!(snap.step_done, 203);
+    assert!(snap.episode.t > 0, "the checkpoint falls inside an episode");
+    if model != dtqn_train::config::ModelKind::Dtqn {
+        let state: dtqn_baselines::RecurrentState =
+            serde_json::from_str(&snap.episode.act_state).unwrap();
+        assert!(state.h.iter().any(|&x| x != 0.0), "{state:?}");
+    }
     let resume = TrainOptions { resume: true, ..quiet() };
     train(&cfg, part.path(), &resume).unwrap();
     assert_eq!(

@@ -52,7 +52,6 @@ fn every_dtqn_variant_trains_without_nan_and_reduces_the_loss() {
     use dtqn_model::gate::GateKind;
     use dtqn_model::position::PositionKind;
     use dtqn_model::transformer::LayerOrder;
-    use dtqn_model::update::LossPositions;
     type Variant = (&'static str, fn(&mut dtqn_train::RunConfig));
     let variants: [Variant; 6] = [
         ("gru", |c| c.network.gate = GateKind::Gru),
@@ -64,7 +63,7 @@ fn every_dtqn_variant_trains_without_nan_and_reduces_the_loss() {
         ("identity", |c| c.network.layer_order = LayerOrder::IdentityMap),
         ("sin", |c| c.network.position = PositionKind::Sinusoidal),
         ("none", |c| c.network.position = PositionKind::None),
-        ("last-only", |c| c.train.loss_positions = LossPositions::Last),
+        ("last-only", |c| c.train.intermediate_q = false),
     ];
     for (name, apply) in variants {
         let dir = tempfile::tempdir().unwrap();
