@@ -64,6 +64,21 @@ enum Command {
         #[arg(long, value_enum, default_value_t = DeviceChoice::Flex)]
         device: DeviceChoice,
     },
+    /// Reproduce a figure or table of the paper (or `all`): runs, aggregation, the figure.
+    Reproduce(ReproduceArgs),
+    /// Aggregate and draw any run directories: one panel per domain, one curve per network
+    /// (mean and standard error over the seeds found).
+    Plot {
+        /// Run directories (each with config.toml and results.csv).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Output stem: writes STEM.png, STEM.svg and STEM.csv.
+        #[arg(long)]
+        out: PathBuf,
+        /// Plot the raw evaluations instead of the 10-evaluation running means.
+        #[arg(long)]
+        raw: bool,
+    },
     /// Print a network's parameter counts (`total` as the reference prints it, `trainable`).
     Params(NetworkArgs),
     /// Convert a policy trained with the reference (`torch.save(state_dict)`) into a policy file
@@ -196,6 +211,69 @@ impl NetworkArgs {
         self.variant.apply(&mut cfg);
         cfg.resolve()
     }
+}
+
+#[derive(clap::Args, Debug)]
+struct ReproduceArgs {
+    /// Figure or table id (fig2 … fig12, table1 … table3) or `all`.
+    id: String,
+    /// Compute scale.
+    #[arg(long, value_enum, default_value_t = crate::reproduce::Scale::Smoke)]
+    scale: crate::reproduce::Scale,
+    /// Seeds 1..=N [default: 2 smoke, 3 small, 5 paper].
+    #[arg(long)]
+    seeds: Option<u64>,
+    /// Runs at a time.
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+    /// Backend of the runs.
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Flex)]
+    device: DeviceChoice,
+    /// Output directory: figures in OUT/ID/, runs in OUT/runs/.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+    /// Only aggregate and draw what the runs wrote.
+    #[arg(long)]
+    plot_only: bool,
+    /// Print the runs and an estimated time; run nothing.
+    #[arg(long)]
+    dry_run: bool,
+    /// `--emit slurm DIR`: write a Slurm job array for the runs instead of running them.
+    #[arg(long, num_args = 2, value_names = ["KIND", "DIR"])]
+    emit: Option<Vec<String>>,
+    /// Plot raw evaluations instead of the running means.
+    #[arg(long)]
+    raw: bool,
+    /// No progress lines.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn cmd_reproduce(a: ReproduceArgs) -> anyhow::Result<()> {
+    let emit_slurm = match a.emit.as_deref() {
+        None => None,
+        Some([kind, dir]) if kind == "slurm" => Some(PathBuf::from(dir)),
+        Some([kind, _]) => bail!("--emit {kind}: only `slurm` is supported"),
+        Some(_) => bail!("--emit takes KIND DIR"),
+    };
+    if a.jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    crate::reproduce::reproduce(
+        &a.id,
+        &crate::reproduce::ReproduceOptions {
+            scale: a.scale,
+            seeds: a.seeds,
+            jobs: a.jobs,
+            device: a.device,
+            out: a.out,
+            plot_only: a.plot_only,
+            dry_run: a.dry_run,
+            emit_slurm,
+            raw: a.raw,
+            quiet: a.quiet,
+        },
+    )
 }
 
 #[derive(clap::Args, Debug)]
@@ -475,6 +553,8 @@ pub fn main() -> ExitCode {
         Command::Conformance { files } => cmd_conformance(&files),
         Command::Parity { cases, device } => cmd_parity(&cases, device),
         Command::Params(a) => cmd_params(&a),
+        Command::Reproduce(a) => cmd_reproduce(a),
+        Command::Plot { runs, out, raw } => crate::reproduce::plot_runs(&runs, &out, raw),
         Command::ImportTorch { file, network, out } => cmd_import_torch(&file, &network, &out),
         Command::Render { env, seed, typed, max_steps, png } => match png {
             Some(path) => crate::render::gridverse_png(&env, seed, &path)

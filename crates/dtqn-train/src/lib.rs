@@ -8,11 +8,14 @@ pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod device;
+pub mod figures;
 pub mod networks;
 pub mod parity;
 pub mod progress;
 pub mod render;
+pub mod reproduce;
 pub mod schedule;
+pub mod slurm;
 pub mod trainer;
 
 pub use config::{RunConfig, paper_config, preset};

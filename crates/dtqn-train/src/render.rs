@@ -86,19 +86,97 @@ pub fn gridverse_png(env_name: &str, seed: u64, path: &Path) -> anyhow::Result<(
         bail!("--png draws Gridverse states only; `{env_name}` is not a Gridverse task");
     };
     env.reset(Some(seed));
-    draw(&env, path).with_context(|| format!("writing {}", path.display()))
+    let g = env.grid();
+    let (w, h) = ((g.width * PX) as u32, (g.height * PX) as u32);
+    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    draw_state(&env, &root)
+        .and_then(|()| root.present().map_err(|e| anyhow::anyhow!("{e}")))
+        .with_context(|| format!("writing {}", path.display()))
 }
 
-fn draw(env: &Gridverse, path: &Path) -> anyhow::Result<()> {
+const PX: i32 = 48;
+
+/// The colour of one cell of a Gridverse observation (the value is cell type + colour index).
+pub fn observation_cell_color(v: f64) -> RGBColor {
+    let v = v as i64;
+    match v {
+        ..=1 => RGBColor(40, 40, 40), // hidden
+        2 => RGBColor(245, 245, 245), // floor
+        3 => RGBColor(90, 90, 90),    // wall
+        4..=8 => PALETTE[(v - 4) as usize],
+        _ => PALETTE[((v - 10).clamp(0, 4)) as usize],
+    }
+}
+
+/// Draws `obs` (6 values: the row in front, then the agent's row, each left to right) as a
+/// 2 × 3 grid filling `area`.
+pub fn draw_observation<DB: DrawingBackend>(
+    obs: &[f64],
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+) -> anyhow::Result<()> {
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e:?}");
+    let (w, h) = area.dim_in_pixel();
+    let cell = ((w as i32) / 3).min((h as i32) / 2);
+    let x0 = (w as i32 - 3 * cell) / 2;
+    for (i, &v) in obs.iter().enumerate().take(6) {
+        let (r, c) = ((i / 3) as i32, (i % 3) as i32);
+        let rect = [(x0 + c * cell, r * cell), (x0 + (c + 1) * cell, (r + 1) * cell)];
+        area.draw(&Rectangle::new(rect, observation_cell_color(v).filled())).map_err(err)?;
+        area.draw(&Rectangle::new(rect, RGBColor(120, 120, 120))).map_err(err)?;
+    }
+    // The agent sits in the middle of the bottom row, facing up.
+    let (cx, cy, r) = (x0 + cell + cell / 2, cell + cell / 2, cell / 3);
+    area.draw(&Polygon::new(
+        vec![(cx, cy - r), (cx - r, cy + r), (cx + r, cy + r)],
+        RGBColor(110, 40, 160).filled(),
+    ))
+    .map_err(err)?;
+    Ok(())
+}
+
+/// The paper's Figure 3: Gridverse memory 7x7 and memory four rooms 7x7 after `reset(seed)`,
+/// the state on top and the agent's 2 × 3 observation below; written as `stem.png` and `.svg`.
+pub fn figure3(seed: u64, stem: &Path) -> anyhow::Result<()> {
+    fn compose<DB: DrawingBackend>(
+        envs: &[Gridverse],
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+    ) -> anyhow::Result<()> {
+        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e:?}");
+        root.fill(&WHITE).map_err(err)?;
+        let cols = root.split_evenly((1, envs.len()));
+        for (env, col) in envs.iter().zip(cols) {
+            let (top, bottom) = col.split_vertically(7 * PX + 10);
+            draw_state(env, &top.margin(5, 5, 5, 5))?;
+            draw_observation(&env.observe(), &bottom.margin(20, 10, 40, 40))?;
+        }
+        root.present().map_err(err)
+    }
+    let mut envs = Vec::new();
+    for name in ["gv-memory-7x7", "gv-memory-four-rooms-7x7"] {
+        let mut env = gridverse_by_name(name).expect("registered");
+        env.reset(Some(seed));
+        envs.push(env);
+    }
+    let size = (2 * (7 * PX as u32 + 10), 7 * PX as u32 + 10 + 2 * 80 + 30);
+    let png = stem.with_extension("png");
+    compose(&envs, &BitMapBackend::new(&png, size).into_drawing_area())
+        .with_context(|| format!("writing {}", png.display()))?;
+    let svg = stem.with_extension("svg");
+    compose(&envs, &SVGBackend::new(&svg, size).into_drawing_area())
+        .with_context(|| format!("writing {}", svg.display()))
+}
+
+fn draw_state<DB: DrawingBackend>(
+    env: &Gridverse,
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+) -> anyhow::Result<()> {
     let g = env.grid();
-    let px = 48i32;
-    let (w, h) = ((g.width * px) as u32, (g.height * px) as u32);
-    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let px = PX;
     let rect = |y: i32, x: i32, inset: i32| {
         [(x * px + inset, y * px + inset), ((x + 1) * px - inset, (y + 1) * px - inset)]
     };
-    let err = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("{e}");
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e:?}");
+    root.fill(&WHITE).map_err(err)?;
     for y in 0..g.height {
         for x in 0..g.width {
             let (t, c) = g.get(y, x);
@@ -150,7 +228,6 @@ fn draw(env: &Gridverse, path: &Path) -> anyhow::Result<()> {
         ))
         .map_err(err)?;
     }
-    root.present().map_err(err)?;
     Ok(())
 }
 

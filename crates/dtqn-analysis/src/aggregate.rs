@@ -1,0 +1,128 @@
+//! Aggregation over seeds: align the evaluation steps of several runs, then mean and standard
+//! error per step; final success rates as the paper's Table 1 defines them.
+
+use crate::schema::EvalRecord;
+use serde::Serialize;
+
+/// Which column of `results.csv` a curve shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Metric {
+    /// `mean_success_rate`: the 10-evaluation running mean the reference logs (the default).
+    MeanSuccess,
+    /// `success_rate`: the raw evaluation.
+    Success,
+    /// `mean_return`.
+    MeanReturn,
+}
+
+impl Metric {
+    /// The value of this metric in `r`.
+    pub fn of(self, r: &EvalRecord) -> f64 {
+        match self {
+            Self::MeanSuccess => r.mean_success_rate,
+            Self::Success => r.success_rate,
+            Self::MeanReturn => r.mean_return,
+        }
+    }
+
+    /// Axis label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::MeanSuccess => "success rate (10-evaluation mean)",
+            Self::Success => "success rate",
+            Self::MeanReturn => "return (10-evaluation mean)",
+        }
+    }
+}
+
+/// One aligned evaluation step, aggregated over seeds.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AggPoint {
+    /// Environment step of the evaluation.
+    pub step: u64,
+    /// Wall-clock hours at that step, averaged over seeds.
+    pub hours: f64,
+    /// Mean over seeds.
+    pub mean: f64,
+    /// Standard error over seeds (sample standard deviation / √n; 0 for one seed).
+    pub stderr: f64,
+    /// Number of seeds.
+    pub n: usize,
+}
+
+/// Mean and standard error of `xs` (`sd` with n − 1; 0 when n < 2).
+pub fn mean_stderr(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len();
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return (mean, 0.0);
+    }
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    (mean, (var / n as f64).sqrt())
+}
+
+/// Aggregates runs (one per seed) at the evaluation steps all of them reached.
+pub fn aggregate(runs: &[Vec<EvalRecord>], metric: Metric) -> Vec<AggPoint> {
+    let Some(first) = runs.first() else { return Vec::new() };
+    let mut out = Vec::new();
+    for r0 in first {
+        let at: Vec<&EvalRecord> =
+            runs.iter().filter_map(|run| run.iter().find(|r| r.step == r0.step)).collect();
+        if at.len() != runs.len() {
+            continue;
+        }
+        let values: Vec<f64> = at.iter().map(|r| metric.of(r)).collect();
+        let (mean, stderr) = mean_stderr(&values);
+        let hours = at.iter().map(|r| r.hours).sum::<f64>() / at.len() as f64;
+        out.push(AggPoint { step: r0.step, hours, mean, stderr, n: runs.len() });
+    }
+    out
+}
+
+/// A run's final success rate: the mean of its last 10 raw evaluations (fewer if it has fewer).
+pub fn final_success(run: &[EvalRecord]) -> f64 {
+    let tail: Vec<f64> = run.iter().rev().take(10).map(|r| r.success_rate).collect();
+    tail.iter().sum::<f64>() / tail.len().max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(step: u64, s: f64) -> EvalRecord {
+        EvalRecord {
+            step,
+            success_rate: s,
+            episode_return: 0.0,
+            episode_length: 1.0,
+            hours: step as f64 / 100.0,
+            mean_success_rate: s,
+            mean_return: 0.0,
+            mean_episode_length: 1.0,
+        }
+    }
+
+    #[test]
+    fn aligns_on_common_steps_with_standard_error() {
+        let a = vec![rec(0, 0.0), rec(10, 0.5), rec(20, 1.0)];
+        let b = vec![rec(0, 0.2), rec(10, 0.7)];
+        let agg = aggregate(&[a, b], Metric::Success);
+        assert_eq!(agg.len(), 2, "step 20 is missing from the second run");
+        assert_eq!(agg[1].step, 10);
+        assert!((agg[1].mean - 0.6).abs() < 1e-12);
+        // sd of {0.5, 0.7} = 0.1414…, / √2 = 0.1
+        assert!((agg[1].stderr - 0.1).abs() < 1e-12, "{}", agg[1].stderr);
+        assert_eq!(mean_stderr(&[3.0]), (3.0, 0.0));
+    }
+
+    #[test]
+    fn final_success_is_the_mean_of_the_last_ten() {
+        let run: Vec<EvalRecord> = (0..15).map(|i| rec(i, if i < 5 { 0.0 } else { 1.0 })).collect();
+        assert_eq!(final_success(&run), 1.0);
+        let run: Vec<EvalRecord> = (0..12).map(|i| rec(i, if i < 4 { 0.0 } else { 1.0 })).collect();
+        assert!((final_success(&run) - 0.8).abs() < 1e-12);
+    }
+}

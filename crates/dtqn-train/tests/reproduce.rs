@@ -1,0 +1,173 @@
+//! `dtqn reproduce`: plans for every id, a small figure end to end (runs, skip on re-run,
+//! aggregated CSV, images, table), Slurm emission.
+
+use dtqn_train::device::DeviceChoice;
+use dtqn_train::reproduce::{IDS, Scale, figure, plan};
+use std::path::Path;
+use std::process::Command;
+
+fn dtqn(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_dtqn")).args(args).output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn every_id_has_a_plan_at_every_scale() {
+    let out = Path::new("/nonexistent");
+    let expect_runs = [
+        ("fig2", 8 * 4 * 5),
+        ("fig3", 0),
+        ("fig4", 1),
+        ("fig5", 3 * 5 * 5),
+        ("fig6", 4 * 4 * 5),
+        ("fig7", 4 * 3 * 5),
+        ("fig8", 4 * 2 * 5),
+        ("fig9", 3 * 5),
+        ("fig10", 1),
+        ("fig11", 1),
+        ("fig12", 3),
+        ("table1", 3 * 7 * 5),
+        ("table2", 0),
+        ("table3", 3 * 5),
+    ];
+    assert_eq!(expect_runs.len(), IDS.len() - 1, "every id but `all` is listed");
+    for (id, n) in expect_runs {
+        let spec = figure(id).unwrap();
+        let runs = plan(&spec, Scale::Paper, 5, DeviceChoice::Flex, out).unwrap();
+        assert_eq!(runs.len(), n, "{id}");
+        for r in &runs {
+            assert_eq!(r.config.steps, 2_000_000, "{id}: the paper's length");
+            assert_eq!(r.config.train.prefill_steps, 50_000);
+        }
+        for scale in [Scale::Smoke, Scale::Small] {
+            plan(&spec, scale, 2, DeviceChoice::Flex, out).unwrap();
+        }
+    }
+    // The paper's d_model per domain, and the ablation variants really differ.
+    let runs = plan(&figure("fig6").unwrap(), Scale::Paper, 1, DeviceChoice::Flex, out).unwrap();
+    let d = |dom: &str| runs.iter().find(|r| r.domain == dom).unwrap().config.network.d_model;
+    assert_eq!((d("gv-memory-7x7"), d("hallway")), (128, 64));
+    let cfgs: std::collections::HashSet<String> =
+        runs.iter().filter(|r| r.domain == "hallway").map(|r| r.config.to_toml()).collect();
+    assert_eq!(cfgs.len(), 4);
+    assert!(figure("fig99").is_err());
+}
+
+#[test]
+fn dry_run_prints_a_plan_and_an_estimate_for_every_id() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, out, err) = dtqn(&[
+        "reproduce",
+        "all",
+        "--dry-run",
+        "--scale",
+        "paper",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    for id in IDS.iter().filter(|i| **i != "all") {
+        assert!(
+            out.lines().any(|l| l.starts_with(&format!("{id} ")))
+                || out.contains(&format!("{id}: no runs")),
+            "{id}: {out}"
+        );
+    }
+    let total = out.lines().last().unwrap();
+    assert!(total.starts_with("total: ") && total.contains("estimated"), "{total}");
+    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none(), "a dry run writes nothing");
+}
+
+#[test]
+fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    // fig9: Gridverse memory 5x5, DTQN/DRQN/DQN, 2 seeds, against steps and wall-clock time.
+    let (ok, stdout, err) =
+        dtqn(&["reproduce", "fig9", "--scale", "smoke", "--jobs", "2", "--out", out]);
+    assert!(ok, "{err}");
+    assert!(err.contains("6 runs: 0 already finished, 6 to run"), "{err}");
+    for ext in ["png", "svg", "csv"] {
+        let f = dir.path().join(format!("fig9/fig9.{ext}"));
+        assert!(
+            f.exists() && std::fs::metadata(&f).unwrap().len() > 100,
+            "{}: {stdout}",
+            f.display()
+        );
+    }
+    let rows: Vec<dtqn_analysis::table::AggRow> =
+        dtqn_analysis::read_csv(&dir.path().join("fig9/fig9.csv")).unwrap();
+    let series: std::collections::BTreeSet<&str> = rows.iter().map(|r| r.series.as_str()).collect();
+    assert_eq!(series, ["DQN", "DRQN", "DTQN"].into_iter().collect());
+    assert!(rows.iter().all(|r| r.panel == "Gridverse memory 5x5" && r.seeds == 2));
+    assert!(
+        rows.iter()
+            .all(|r| r.stderr.is_finite() && r.stderr >= 0.0 && (0.0..=1.0).contains(&r.mean))
+    );
+    // Evaluations at 0, 250, …, 1250 for every network.
+    assert_eq!(rows.iter().filter(|r| r.series == "DTQN").count(), 6);
+    let svg = std::fs::read_to_string(dir.path().join("fig9/fig9.svg")).unwrap();
+    assert!(svg.contains("wall-clock hours") && svg.contains("environment steps"), "both axes");
+    assert!(
+        svg.contains("DRQN") && svg.to_ascii_uppercase().contains("#1F77B4"),
+        "labels and DTQN blue"
+    );
+
+    // The same runs give table3; a re-run skips every finished run.
+    let (ok, stdout, err) = dtqn(&["reproduce", "table3", "--scale", "smoke", "--out", out]);
+    assert!(ok, "{err}");
+    assert!(err.contains("6 runs: 6 already finished, 0 to run"), "{err}");
+    let md = std::fs::read_to_string(dir.path().join("table3/table3.md")).unwrap();
+    assert!(md.contains("| DTQN |") && md.contains("extrapolated"), "{md}{stdout}");
+    // An interrupted run (no finished marker) is resumed, not redone.
+    let run = dir.path().join("runs/smoke/gv-memory-5x5/dqn/seed-1");
+    std::fs::remove_file(run.join("finished.json")).unwrap();
+    let (ok, _, err) = dtqn(&["reproduce", "fig9", "--plot-only", "--out", out]);
+    assert!(ok, "{err}");
+    let (ok, _, err) = dtqn(&["reproduce", "fig9", "--out", out]);
+    assert!(ok, "{err}");
+    assert!(err.contains("6 runs: 5 already finished, 1 to run"), "{err}");
+    assert!(run.join("finished.json").exists());
+
+    // `dtqn plot` on the same directories.
+    let dirs: Vec<String> = ["dtqn", "drqn"]
+        .iter()
+        .flat_map(|m| (1..=2).map(move |s| format!("{out}/runs/smoke/gv-memory-5x5/{m}/seed-{s}")))
+        .collect();
+    let stem = format!("{out}/plot/curves");
+    let mut args = vec!["plot", "--out", stem.as_str()];
+    args.extend(dirs.iter().map(String::as_str));
+    let (ok, _, err) = dtqn(&args);
+    assert!(ok, "{err}");
+    let rows: Vec<dtqn_analysis::table::AggRow> =
+        dtqn_analysis::read_csv(&dir.path().join("plot/curves.csv")).unwrap();
+    assert!(rows.iter().all(|r| r.seeds == 2) && rows.iter().any(|r| r.series == "DRQN"));
+}
+
+#[test]
+fn slurm_emission_writes_an_array_over_the_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let slurm = dir.path().join("slurm");
+    let (ok, _, err) = dtqn(&[
+        "reproduce",
+        "fig8",
+        "--scale",
+        "smoke",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--emit",
+        "slurm",
+        slurm.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let manifest = std::fs::read_to_string(slurm.join("manifest.tsv")).unwrap();
+    assert_eq!(manifest.lines().count(), 4 * 2 * 2);
+    let job = std::fs::read_to_string(slurm.join("job.sh")).unwrap();
+    assert!(job.contains("#SBATCH --array=0-15") && job.contains("--resume"), "{job}");
+    let (ok, _, err) = dtqn(&["reproduce", "fig8", "--emit", "pbs", "x"]);
+    assert!(!ok && err.contains("only `slurm`"), "{err}");
+}
