@@ -244,6 +244,10 @@ struct ReproduceArgs {
     /// Plot raw evaluations instead of the running means.
     #[arg(long)]
     raw: bool,
+    /// Keep only the first N runs of the plan (trials such as `cargo xtask slurm-check`; the
+    /// figure then needs the remaining runs before it can be drawn).
+    #[arg(long)]
+    limit: Option<usize>,
     /// No progress lines.
     #[arg(long, short)]
     quiet: bool,
@@ -271,6 +275,7 @@ fn cmd_reproduce(a: ReproduceArgs) -> anyhow::Result<()> {
             dry_run: a.dry_run,
             emit_slurm,
             raw: a.raw,
+            limit: a.limit,
             quiet: a.quiet,
         },
     )

@@ -339,6 +339,19 @@ pub fn plan(
     Ok(runs)
 }
 
+const PID_FILE: &str = "running.pid";
+
+/// Whether a `dtqn train` started for `dir` is still alive (Linux: its `/proc` entry).
+fn held_by_live_process(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join(PID_FILE))
+        .ok()
+        .and_then(|s| s.trim().parse::<u32>().ok())
+        .is_some_and(|pid| {
+            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            String::from_utf8_lossy(&cmdline).contains(&*dir.to_string_lossy())
+        })
+}
+
 fn is_finished(dir: &Path) -> bool {
     dir.join(crate::trainer::files::FINISHED).exists()
 }
@@ -358,13 +371,21 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
             jobs
         );
     }
-    let mut pending = todo.into_iter();
+    let mut pending: std::collections::VecDeque<&PlannedRun> = todo.into_iter().collect();
     let mut active: Vec<(std::process::Child, &PlannedRun, Instant)> = Vec::new();
     let mut done = skipped;
     let mut failures = Vec::new();
     loop {
-        while active.len() < jobs.max(1) {
-            let Some(run) = pending.next() else { break };
+        let mut deferred = 0;
+        while active.len() < jobs.max(1) && deferred < pending.len() {
+            let Some(run) = pending.pop_front() else { break };
+            // A run still trained by an earlier, killed `reproduce` (its orphaned child) is
+            // waited for, not started twice.
+            if held_by_live_process(&run.dir) {
+                pending.push_back(run);
+                deferred += 1;
+                continue;
+            }
             std::fs::create_dir_all(&run.dir)
                 .with_context(|| format!("creating {}", run.dir.display()))?;
             let requested = run.dir.join("requested.toml");
@@ -380,7 +401,12 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
                 .stderr(log)
                 .spawn()
                 .context("starting dtqn train")?;
+            std::fs::write(run.dir.join(PID_FILE), child.id().to_string())?;
             active.push((child, run, Instant::now()));
+        }
+        if active.is_empty() && !pending.is_empty() {
+            std::thread::sleep(Duration::from_millis(500));
+            continue;
         }
         if active.is_empty() {
             break;
@@ -390,6 +416,7 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
         while i < active.len() {
             if let Some(status) = active[i].0.try_wait()? {
                 let (_, run, started) = active.remove(i);
+                let _ = std::fs::remove_file(run.dir.join(PID_FILE));
                 done += 1;
                 let what = format!("{} {} seed {}", run.domain, run.series.key(), run.seed);
                 if status.success() {
@@ -783,6 +810,8 @@ pub struct ReproduceOptions {
     pub emit_slurm: Option<PathBuf>,
     /// Plot raw evaluations instead of the running means.
     pub raw: bool,
+    /// Keep only the first N runs of each plan.
+    pub limit: Option<usize>,
     /// No progress lines.
     pub quiet: bool,
 }
@@ -800,7 +829,11 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
     }
     let mut plans = Vec::new();
     for spec in &specs {
-        plans.push(plan(spec, o.scale, seeds, o.device, &o.out)?);
+        let mut runs = plan(spec, o.scale, seeds, o.device, &o.out)?;
+        if let Some(n) = o.limit {
+            runs.truncate(n);
+        }
+        plans.push(runs);
     }
     if o.dry_run {
         return dry_run(&specs, &plans, o);
