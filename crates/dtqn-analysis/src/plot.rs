@@ -167,7 +167,10 @@ fn draw_lines<DB: DrawingBackend>(
                 XAxis::Steps if x_max >= 1e4 => format!("{:.0}k", v / 1e3),
                 XAxis::Steps if x_max >= 1e3 => format!("{:.1}k", v / 1e3),
                 XAxis::Steps => format!("{v:.0}"),
-                _ => format!("{v:.2}"),
+                XAxis::Hours => {
+                    let decimals = (2.0 - x_max.log10().floor()).clamp(0.0, 6.0) as usize;
+                    format!("{v:.decimals$}")
+                }
             })
             .label_style(("sans-serif", 12))
             .axis_desc_style(("sans-serif", 13))
