@@ -24,6 +24,12 @@ pub enum PlotError {
     Empty(String),
 }
 
+/// Registers the embedded DejaVu Sans as `sans-serif` (once); every drawing function here calls
+/// it, other code drawing text with plotters calls it first.
+pub fn register_fonts() {
+    fonts();
+}
+
 fn fonts() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {

@@ -144,7 +144,10 @@ pub fn figure3(seed: u64, stem: &Path) -> anyhow::Result<()> {
         let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e:?}");
         root.fill(&WHITE).map_err(err)?;
         let cols = root.split_evenly((1, envs.len()));
-        for (env, col) in envs.iter().zip(cols) {
+        let titles = ["Gridverse Memory 7x7", "Gridverse Memory Four Rooms 7x7"];
+        for ((env, col), title) in envs.iter().zip(cols).zip(titles) {
+            let (head, col) = col.split_vertically(30);
+            head.titled(title, ("sans-serif", 18)).map_err(err)?;
             let (top, bottom) = col.split_vertically(7 * PX + 10);
             draw_state(env, &top.margin(5, 5, 5, 5))?;
             draw_observation(&env.observe(), &bottom.margin(20, 10, 40, 40))?;
@@ -157,7 +160,8 @@ pub fn figure3(seed: u64, stem: &Path) -> anyhow::Result<()> {
         env.reset(Some(seed));
         envs.push(env);
     }
-    let size = (2 * (7 * PX as u32 + 10), 7 * PX as u32 + 10 + 2 * 80 + 30);
+    dtqn_analysis::plot::register_fonts();
+    let size = (2 * (7 * PX as u32 + 10), 30 + 7 * PX as u32 + 10 + 2 * 80 + 30);
     let png = stem.with_extension("png");
     compose(&envs, &BitMapBackend::new(&png, size).into_drawing_area())
         .with_context(|| format!("writing {}", png.display()))?;
