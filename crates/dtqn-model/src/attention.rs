@@ -70,3 +70,9 @@ impl CausalSelfAttention {
         })
     }
 }
+
+/// Head-averaged attention weights per layer: each `[B, heads, L, L]` → `[B, L, L]` (row =
+/// query position), as the reference stores them for plots.
+pub fn head_mean(weights: &[Tensor<4>]) -> Vec<Tensor<3>> {
+    weights.iter().map(|w| w.clone().mean_dim(1).squeeze_dim(1)).collect()
+}

@@ -79,6 +79,19 @@ enum Command {
         #[arg(long)]
         raw: bool,
     },
+    /// Time the real training loop (after a short prefill, no evaluations): prints `key: value`
+    /// lines on stdout (steps_per_s, update_ms_median, sample_ms_median, act_ms_median,
+    /// env_ms_median, peak_rss_mb).
+    Bench {
+        #[command(flatten)]
+        network: NetworkArgs,
+        /// Training steps to time.
+        #[arg(long, default_value_t = 200)]
+        steps: u64,
+        /// Random steps stored before timing.
+        #[arg(long, default_value_t = 2_000)]
+        prefill: u64,
+    },
     /// Print a network's parameter counts (`total` as the reference prints it, `trainable`).
     Params(NetworkArgs),
     /// Convert a policy trained with the reference (`torch.save(state_dict)`) into a policy file
@@ -481,6 +494,29 @@ impl WithNetwork for CountJob<'_> {
     }
 }
 
+fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow::Result<()> {
+    if steps == 0 {
+        bail!("--steps must be at least 1");
+    }
+    let cfg = args.resolve()?;
+    eprintln!(
+        "bench: {} on {} (d_model {}, k {}), {prefill} prefill steps, then {steps} timed steps",
+        cfg.model.name(),
+        cfg.env.name,
+        cfg.network.d_model,
+        cfg.train.context_len
+    );
+    let r = trainer::bench(&cfg, steps, prefill)?;
+    println!("steps: {}", r.steps);
+    println!("steps_per_s: {:.3}", r.steps_per_s);
+    println!("update_ms_median: {:.3}", r.update_ms_median);
+    println!("sample_ms_median: {:.4}", r.sample_ms_median);
+    println!("act_ms_median: {:.4}", r.act_ms_median);
+    println!("env_ms_median: {:.5}", r.env_ms_median);
+    println!("peak_rss_mb: {:.1}", r.peak_rss_mb);
+    Ok(())
+}
+
 fn cmd_params(args: &NetworkArgs) -> anyhow::Result<()> {
     let cfg = args.resolve()?;
     let (total, trainable) = with_network(&NetworkChoice::of(&cfg), CountJob(&cfg))?;
@@ -558,6 +594,7 @@ pub fn main() -> ExitCode {
         Command::Conformance { files } => cmd_conformance(&files),
         Command::Parity { cases, device } => cmd_parity(&cases, device),
         Command::Params(a) => cmd_params(&a),
+        Command::Bench { network, steps, prefill } => cmd_bench(&network, steps, prefill),
         Command::Reproduce(a) => cmd_reproduce(a),
         Command::Plot { runs, out, raw } => crate::reproduce::plot_runs(&runs, &out, raw),
         Command::ImportTorch { file, network, out } => cmd_import_torch(&file, &network, &out),

@@ -64,11 +64,11 @@ pub fn attention_figure(run: &PlannedRun, title: &str, stem: &Path) -> anyhow::R
         let l = history.len() / d;
         let x = Tensor::<3>::from_data(TensorData::new(history.clone(), [1, l, d]), &device);
         let (_, layers) = net.forward_with_attention(x);
-        let last = layers.last().context("DTQN returns attention weights")?.clone();
-        // [1, heads, L, L] → head mean → the row of the newest position.
+        let means = dtqn_model::attention::head_mean(&layers);
+        let last = means.last().context("DTQN returns attention weights")?.clone();
+        // [1, L, L], head-averaged → the row of the newest position.
         let row: Vec<f32> = last
-            .mean_dim(1)
-            .slice([0..1, 0..1, l - 1..l, 0..l])
+            .slice([0..1, l - 1..l, 0..l])
             .into_data()
             .try_to_vec::<f32>()
             .expect("f32 weights");

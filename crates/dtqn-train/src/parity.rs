@@ -232,8 +232,9 @@ impl WithNetwork for ParityJob<'_> {
         }
         if let Some(expected) = &case.attention_head_mean {
             let (_, weights) = net.forward_with_attention(obs.clone());
+            let means = dtqn_model::attention::head_mean(&weights);
             for (i, e) in expected.iter().enumerate() {
-                let ours = weights.get(i).map(|w| host(w.clone().mean_dim(1))).unwrap_or_default();
+                let ours = means.get(i).map(|w| host(w.clone())).unwrap_or_default();
                 let (e, _) = flat3(e);
                 lines.push(ParityLine {
                     field: format!("attention_head_mean[{i}]"),

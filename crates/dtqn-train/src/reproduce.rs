@@ -732,61 +732,11 @@ fn machine_description() -> String {
     format!("{cpu}, {cores} cores, CPU backend burn-flex")
 }
 
-/// Seconds one training update of `cfg`'s network takes here (median of a few, after a warm-up),
-/// for `--dry-run` estimates.
-pub fn measure_update_secs(cfg: &RunConfig) -> anyhow::Result<f64> {
-    struct Time<'a>(&'a RunConfig);
-    impl WithNetwork for Time<'_> {
-        type Output = anyhow::Result<f64>;
-        fn run<C>(self, net_cfg: C) -> Self::Output
-        where
-            C: QNetworkConfig,
-            C::Network: dtqn_model::torch::FromTorch,
-        {
-            use burn::module::Module;
-            use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
-            let cfg = self.0;
-            let env = dtqn_envs::make_env(&cfg.env)?;
-            let spec = crate::trainer::input_spec(env.as_ref(), cfg.train.context_len);
-            let device = burn::tensor::Device::flex();
-            let mut policy = Some(net_cfg.init(&spec, 1, &device.clone().autodiff()));
-            let target = policy.as_ref().expect("built").valid();
-            let (b, k, d) = (cfg.train.batch_size, cfg.train.context_len, spec.obs_dim);
-            let batch = TdBatch::from_vecs(
-                b,
-                k,
-                d,
-                vec![0.0; b * k * d],
-                vec![0.0; b * k * d],
-                vec![0; b * k],
-                vec![0.0; b * k],
-                vec![0.0; b * k],
-                vec![true; b * k],
-                &device,
-            );
-            let ucfg = UpdateConfig {
-                gamma: 0.99,
-                lr: 3e-4,
-                max_grad_norm: Some(1.0),
-                loss_positions: LossPositions::All,
-                mask_padding: false,
-            };
-            let mut optim = burn::optim::AdamConfig::new().init();
-            let mut times = Vec::new();
-            for i in 0..4 {
-                let t = Instant::now();
-                let (p, _) =
-                    td_update(policy.take().expect("policy"), &target, &mut optim, &batch, &ucfg);
-                policy = Some(p);
-                if i > 0 {
-                    times.push(t.elapsed().as_secs_f64());
-                }
-            }
-            times.sort_by(f64::total_cmp);
-            Ok(times[times.len() / 2])
-        }
-    }
-    with_network(&NetworkChoice::of(cfg), Time(cfg))
+/// Seconds one training step of `cfg` takes here (`dtqn bench`'s medians of acting, the
+/// environment step, sampling and the update, over a few steps), for `--dry-run` estimates.
+pub fn measure_step_secs(cfg: &RunConfig) -> anyhow::Result<f64> {
+    let r = crate::trainer::bench(cfg, 5, cfg.train.batch_size as u64)?;
+    Ok((r.update_ms_median + r.sample_ms_median + r.act_ms_median + r.env_ms_median) / 1e3)
 }
 
 /// Options of `dtqn reproduce`.
@@ -896,7 +846,7 @@ fn dry_run(
             let secs = match speed.get(&key) {
                 Some(s) => *s,
                 None => {
-                    let s = measure_update_secs(c)?;
+                    let s = measure_step_secs(c)?;
                     speed.insert(key, s);
                     s
                 }
@@ -907,7 +857,7 @@ fn dry_run(
     }
     let hours = total_secs / 3600.0;
     println!(
-        "total: {} distinct unfinished runs, {} environment steps, estimated {:.1} h of one core ({:.1} h with --jobs {}); estimate = measured update time here × steps, evaluation and acting not included",
+        "total: {} distinct unfinished runs, {} environment steps, estimated {:.1} h of one core ({:.1} h with --jobs {}); estimate = one training step timed here (dtqn bench) × steps, evaluations not included",
         seen.len(),
         total_steps,
         hours,

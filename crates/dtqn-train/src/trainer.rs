@@ -257,13 +257,20 @@ impl<N: QNetwork> Loop<N> {
     }
 
     fn update(&mut self) {
+        if let Some(batch) = self.sample_batch() {
+            self.apply_update(&batch);
+        }
+    }
+
+    /// Samples a batch of windows and makes its tensors (`None` until the buffer can sample).
+    fn sample_batch(&mut self) -> Option<TdBatch> {
         let t = &self.cfg.train;
         if !self.replay.can_sample(t.batch_size) {
-            return;
+            return None;
         }
         self.replay.sample_into(t.batch_size, &mut self.replay_rng, &mut self.batch);
         let b = &self.batch;
-        let batch = TdBatch::from_vecs(
+        Some(TdBatch::from_vecs(
             b.batch_size,
             b.context_len,
             b.obs_dim,
@@ -274,10 +281,14 @@ impl<N: QNetwork> Loop<N> {
             b.dones.clone(),
             b.valid.clone(),
             &self.device,
-        );
+        ))
+    }
+
+    /// One gradient step on `batch`, its statistics added to the period's sums.
+    fn apply_update(&mut self, batch: &TdBatch) {
         let policy = self.policy.clone();
         let (policy, stats) =
-            td_update(policy, &self.target, &mut self.optimizer, &batch, &self.update_cfg);
+            td_update(policy, &self.target, &mut self.optimizer, batch, &self.update_cfg);
         self.policy = policy;
         let s = &mut self.loss_sums;
         s.updates += 1;
@@ -383,6 +394,71 @@ impl<N: QNetwork> Loop<N> {
     }
 }
 
+impl<N: QNetwork> Loop<N> {
+    /// A fresh loop for `cfg` writing into `out`: networks, optimizer, replay, environments,
+    /// streams (nothing stepped yet).
+    fn new<C: QNetworkConfig<Network = N>>(
+        net_cfg: C,
+        cfg: RunConfig,
+        out: &Path,
+    ) -> anyhow::Result<Self> {
+        let device = cfg.device.device()?;
+        let ad_device = device.clone().autodiff();
+        let env = make_env(&cfg.env)?;
+        let eval_env = make_env(&cfg.env)?;
+        let spec = input_spec(env.as_ref(), cfg.train.context_len);
+        let pad: Vec<f32> = to_f32(&env.spec().observation.padding());
+        let policy = net_cfg.init(&spec, cfg.seed, &ad_device);
+        let target = policy.valid();
+        let act_state = policy.initial_state(&device);
+        let update_cfg = UpdateConfig {
+            gamma: cfg.train.gamma,
+            lr: cfg.train.lr,
+            max_grad_norm: Some(cfg.train.max_grad_norm),
+            loss_positions: if cfg.train.intermediate_q {
+                LossPositions::All
+            } else {
+                LossPositions::Last
+            },
+            mask_padding: cfg.train.mask_padding,
+        };
+        let seed = cfg.seed;
+        Ok(Loop {
+            out: out.to_path_buf(),
+            device: device.clone(),
+            replay: ReplayBuffer::new(cfg.train.buffer_capacity, cfg.train.context_len, pad)?,
+            obs_dim: spec.obs_dim,
+            n_actions: spec.n_actions,
+            policy,
+            target,
+            optimizer: AdamConfig::new().with_epsilon(cfg.train.adam_epsilon).init(),
+            env,
+            eval_env,
+            eval_env_seeded: false,
+            explore_rng: rand_chacha::ChaCha8Rng::seed_from_u64(
+                seed.wrapping_mul(0x9E37_79B9).wrapping_add(1),
+            ),
+            replay_rng: ReplayRng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(2)),
+            epsilon: Epsilon::new(
+                cfg.exploration.schedule,
+                cfg.exploration.start,
+                cfg.exploration.end,
+                cfg.exploration.duration.expect("resolved"),
+            ),
+            episode: EpisodeSnapshot { history: Vec::new(), t: 0, act_state: String::new() },
+            act_state,
+            eval_means: std::array::from_fn(|_| RunningMean::new(cfg.eval.running_mean_window)),
+            evals_done: 0,
+            loss_sums: LossSums::default(),
+            hours_before: 0.0,
+            started: Instant::now(),
+            update_cfg,
+            batch: SequenceBatch::default(),
+            cfg,
+        })
+    }
+}
+
 /// Loads network parameters saved in a checkpoint (burnpack bytes) into `module`.
 pub fn load_module<N: Module>(module: N, bytes: Vec<u8>) -> anyhow::Result<N> {
     let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
@@ -458,60 +534,8 @@ fn train_with<C: QNetworkConfig>(
         );
     }
 
-    let device = cfg.device.device()?;
-    let ad_device = device.clone().autodiff();
-    let env = make_env(&cfg.env)?;
-    let eval_env = make_env(&cfg.env)?;
-    let spec = input_spec(env.as_ref(), cfg.train.context_len);
-    let pad: Vec<f32> = to_f32(&env.spec().observation.padding());
-    let policy = net_cfg.init(&spec, cfg.seed, &ad_device);
-    let target = policy.valid();
-    let act_state = policy.initial_state(&device);
-    let update_cfg = UpdateConfig {
-        gamma: cfg.train.gamma,
-        lr: cfg.train.lr,
-        max_grad_norm: Some(cfg.train.max_grad_norm),
-        loss_positions: if cfg.train.intermediate_q {
-            LossPositions::All
-        } else {
-            LossPositions::Last
-        },
-        mask_padding: cfg.train.mask_padding,
-    };
-    let seed = cfg.seed;
-    let mut lp = Loop {
-        out: out.to_path_buf(),
-        device: device.clone(),
-        replay: ReplayBuffer::new(cfg.train.buffer_capacity, cfg.train.context_len, pad)?,
-        obs_dim: spec.obs_dim,
-        n_actions: spec.n_actions,
-        policy,
-        target,
-        optimizer: AdamConfig::new().with_epsilon(cfg.train.adam_epsilon).init(),
-        env,
-        eval_env,
-        eval_env_seeded: false,
-        explore_rng: rand_chacha::ChaCha8Rng::seed_from_u64(
-            seed.wrapping_mul(0x9E37_79B9).wrapping_add(1),
-        ),
-        replay_rng: ReplayRng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(2)),
-        epsilon: Epsilon::new(
-            cfg.exploration.schedule,
-            cfg.exploration.start,
-            cfg.exploration.end,
-            cfg.exploration.duration.expect("resolved"),
-        ),
-        episode: EpisodeSnapshot { history: Vec::new(), t: 0, act_state: String::new() },
-        act_state,
-        eval_means: std::array::from_fn(|_| RunningMean::new(cfg.eval.running_mean_window)),
-        evals_done: 0,
-        loss_sums: LossSums::default(),
-        hours_before: 0.0,
-        started: Instant::now(),
-        update_cfg,
-        batch: SequenceBatch::default(),
-        cfg,
-    };
+    let mut lp = Loop::new(net_cfg, cfg, out)?;
+    let seed = lp.cfg.seed;
 
     let mut first_step = 0;
     let resumed = options.resume && ckpt_path.exists();
@@ -620,4 +644,104 @@ fn train_with<C: QNetworkConfig>(
     std::fs::write(&finished, serde_json::to_string_pretty(&summary)?)?;
     options.progress.note(&format!("done: results in {}", out.join(files::RESULTS).display()));
     Ok(TrainSummary { evaluations, already_finished: false })
+}
+
+/// What `dtqn bench` measured on the real training loop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BenchReport {
+    /// Training steps timed.
+    pub steps: u64,
+    /// Training steps per second (acting, environment, sampling, update, target copies).
+    pub steps_per_s: f64,
+    /// Median of the update alone: forwards, loss, backward, clip, optimizer step.
+    pub update_ms_median: f64,
+    /// Median of replay sampling and batch assembly (host vectors → tensors).
+    pub sample_ms_median: f64,
+    /// Median of the acting step (ε draw, and the forward when greedy or recurrent).
+    pub act_ms_median: f64,
+    /// Median of one environment step with its replay insertion.
+    pub env_ms_median: f64,
+    /// Peak resident memory of the process.
+    pub peak_rss_mb: f64,
+}
+
+fn median_ms(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).map_or(f64::NAN, |s| s * 1e3)
+}
+
+/// Peak resident set size (Linux `VmHWM`), in MB.
+pub fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<f64>().ok()))
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// Runs the training loop of `cfg` for `steps` steps after `prefill` random steps, without
+/// evaluations or files, timing each phase.
+pub fn bench(cfg: &RunConfig, steps: u64, prefill: u64) -> anyhow::Result<BenchReport> {
+    let cfg = cfg.clone().resolve()?;
+    with_network(&NetworkChoice::of(&cfg), BenchJob { cfg: &cfg, steps, prefill })
+}
+
+struct BenchJob<'a> {
+    cfg: &'a RunConfig,
+    steps: u64,
+    prefill: u64,
+}
+
+impl WithNetwork for BenchJob<'_> {
+    type Output = anyhow::Result<BenchReport>;
+
+    fn run<C>(self, net_cfg: C) -> Self::Output
+    where
+        C: QNetworkConfig,
+        C::Network: FromTorch,
+    {
+        let mut lp = Loop::new(net_cfg, self.cfg.clone(), Path::new("."))?;
+        let first = lp.env.reset(Some(lp.cfg.seed));
+        lp.begin_episode(&first);
+        for _ in 0..self.prefill.max(lp.cfg.train.batch_size as u64) {
+            let a = lp.explore_rng.random_range(0..lp.n_actions);
+            lp.env_step(a)?;
+        }
+        let (mut act, mut env, mut sample, mut update) = (vec![], vec![], vec![], vec![]);
+        let start = Instant::now();
+        for step in 0..self.steps {
+            let t0 = Instant::now();
+            let a = lp.choose_action();
+            let t1 = Instant::now();
+            lp.env_step(a)?;
+            lp.epsilon.anneal();
+            let t2 = Instant::now();
+            let batch = lp.sample_batch();
+            let t3 = Instant::now();
+            if let Some(batch) = batch {
+                lp.apply_update(&batch);
+            }
+            let t4 = Instant::now();
+            if step % lp.cfg.train.target_update_period == 0 {
+                lp.target = lp.policy.valid();
+            }
+            act.push((t1 - t0).as_secs_f64());
+            env.push((t2 - t1).as_secs_f64());
+            sample.push((t3 - t2).as_secs_f64());
+            update.push((t4 - t3).as_secs_f64());
+        }
+        let secs = start.elapsed().as_secs_f64();
+        Ok(BenchReport {
+            steps: self.steps,
+            steps_per_s: self.steps as f64 / secs.max(1e-12),
+            update_ms_median: median_ms(update),
+            sample_ms_median: median_ms(sample),
+            act_ms_median: median_ms(act),
+            env_ms_median: median_ms(env),
+            peak_rss_mb: peak_rss_mb(),
+        })
+    }
 }

@@ -221,3 +221,56 @@ fn variant_flags_reach_the_resolved_config() {
     }
     assert_error(&["train", "--env", "cue-corridor", "--pos", "rope"], "rope");
 }
+
+#[test]
+fn bench_prints_only_key_value_lines_for_every_figure() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(
+        &cfg,
+        "[network]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\ncontext_len = 6\n",
+    )
+    .unwrap();
+    for model in ["dtqn", "drqn"] {
+        let (ok, out, err) = dtqn(&[
+            "bench",
+            "--env",
+            "cue-corridor",
+            "--model",
+            model,
+            "--steps",
+            "30",
+            "--prefill",
+            "100",
+            "--config",
+            cfg.to_str().unwrap(),
+        ]);
+        assert!(ok, "{err}");
+        let keys: Vec<(&str, f64)> = out
+            .lines()
+            .map(|l| {
+                let (k, v) = l.split_once(": ").unwrap_or_else(|| panic!("not key: value: {l}"));
+                (k, v.parse::<f64>().unwrap())
+            })
+            .collect();
+        let names: Vec<&str> = keys.iter().map(|(k, _)| *k).collect();
+        assert_eq!(
+            names,
+            [
+                "steps",
+                "steps_per_s",
+                "update_ms_median",
+                "sample_ms_median",
+                "act_ms_median",
+                "env_ms_median",
+                "peak_rss_mb"
+            ]
+        );
+        assert_eq!(keys[0].1, 30.0);
+        assert!(keys.iter().all(|(_, v)| v.is_finite() && *v >= 0.0), "{out}");
+        assert!(keys[2].1 > keys[3].1, "an update costs more than sampling: {out}");
+        assert!(err.contains("bench: "), "progress goes to stderr");
+    }
+    let (ok, _, err) = dtqn(&["bench", "--env", "cue-corridor", "--steps", "0"]);
+    assert!(!ok && err.contains("--steps must be at least 1"), "{err}");
+}
