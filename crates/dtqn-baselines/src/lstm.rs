@@ -1,7 +1,8 @@
 //! A single-layer LSTM with PyTorch's parameter layout (gates input, forget, cell, output).
 //!
-//! The input projection of a whole sequence is one matrix product; only the recurrent product
-//! runs step by step.
+//! Callers run it step by step ([`Lstm::input_gates`] then [`Lstm::step`]), feeding each step
+//! its own input: slicing one long embedded sequence per step would make every step's gradient
+//! a zero-padded copy of the whole sequence.
 
 use burn::module::{Module, Param};
 use burn::tensor::activation::{sigmoid, tanh};
@@ -80,20 +81,6 @@ impl Lstm {
         let o = sigmoid(gates.narrow(1, 3 * h, h));
         let c = f * carry.c + i * g;
         LstmCarry { h: o * tanh(c.clone()), c }
-    }
-
-    /// Runs a sequence `[B, L, d_in]` from `carry`: outputs `[B, L, hidden]` and the last state.
-    pub fn forward(&self, x: Tensor<3>, mut carry: LstmCarry) -> (Tensor<3>, LstmCarry) {
-        let [b, l, _] = x.dims();
-        let gates = self.input_gates(x);
-        let g4 = gates.dims()[2];
-        let mut outs = Vec::with_capacity(l);
-        for t in 0..l {
-            let gt = gates.clone().slice([0..b, t..t + 1]).reshape([b, g4]);
-            carry = self.step(gt, carry);
-            outs.push(carry.h.clone().unsqueeze_dim::<3>(1));
-        }
-        (Tensor::cat(outs, 1), carry)
     }
 
     /// Takes `weight_ih_l0`, `weight_hh_l0`, `bias_ih_l0`, `bias_hh_l0` under `prefix`.

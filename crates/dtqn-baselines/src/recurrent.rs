@@ -238,16 +238,29 @@ impl RecurrentQNet {
         Tensor::cat(vec![x, a], 2)
     }
 
-    /// LSTM outputs `[B, L, width]` from `carry` (DARQN runs its attention step by step).
-    fn recur(&self, x: Tensor<3>, carry: LstmCarry) -> (Tensor<3>, LstmCarry) {
-        let Some(att) = &self.attention else { return self.lstm.forward(x, carry) };
-        let [b, l, d] = x.dims();
-        let mut carry = carry;
+    /// LSTM outputs `[B, L, width]` from `carry`, one step at a time. Each step embeds its own
+    /// observation: slicing the (untracked) inputs costs nothing in the backward pass, whereas
+    /// slicing an embedded `[B, L, ·]` sequence would make every step's gradient a zero-padded
+    /// copy of the whole sequence.
+    fn recur(
+        &self,
+        obs: Tensor<3>,
+        prev_actions: Option<Tensor<2, Int>>,
+        mut carry: LstmCarry,
+    ) -> (Tensor<3>, LstmCarry) {
+        let [b, l, f] = obs.dims();
+        let g4 = 4 * self.lstm.hidden();
         let mut outs = Vec::with_capacity(l);
         for t in 0..l {
-            let xt = x.clone().slice([0..b, t..t + 1]).reshape([b, d]);
-            let input = att.lstm_input(xt, carry.h.clone());
-            let gates = self.lstm.input_gates(input.unsqueeze_dim(1)).reshape([b, 4 * d]);
+            let prev = prev_actions.as_ref().map(|a| a.clone().slice([0..b, t..t + 1]));
+            let x = self.inputs(obs.clone().slice([0..b, t..t + 1, 0..f]), prev);
+            let w = x.dims()[2];
+            let x = x.reshape([b, w]);
+            let input = match &self.attention {
+                Some(att) => att.lstm_input(x, carry.h.clone()),
+                None => x,
+            };
+            let gates = self.lstm.input_gates(input.unsqueeze_dim(1)).reshape([b, g4]);
             carry = self.lstm.step(gates, carry);
             outs.push(carry.h.clone().unsqueeze_dim::<3>(1));
         }
@@ -255,10 +268,9 @@ impl RecurrentQNet {
     }
 
     fn run(&self, windows: Windows) -> Tensor<3> {
-        let x = self.inputs(windows.obs, windows.prev_actions);
-        let [b, _, _] = x.dims();
-        let carry = LstmCarry::zeros(b, self.lstm.hidden(), &x.device());
-        let (mut out, _) = self.recur(x, carry);
+        let [b, _, _] = windows.obs.dims();
+        let carry = LstmCarry::zeros(b, self.lstm.hidden(), &windows.obs.device());
+        let (mut out, _) = self.recur(windows.obs, windows.prev_actions, carry);
         if let (true, Some(valid)) = (self.fill_padding, windows.valid) {
             let [b, l, w] = out.dims();
             let valid = valid.reshape([b, l, 1]);
@@ -316,8 +328,7 @@ impl QNetwork for RecurrentQNet {
                 &device,
             )
         });
-        let x = self.inputs(last, prev);
-        let (out, carry) = self.recur(x, self.carry_from(&state, &device));
+        let (out, carry) = self.recur(last, prev, self.carry_from(&state, &device));
         let q = self.head.forward(out).reshape([self.n_actions]);
         let next =
             RecurrentState { h: host(carry.h), c: host(carry.c), prev_action: state.prev_action };
