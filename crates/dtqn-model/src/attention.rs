@@ -54,6 +54,24 @@ impl CausalSelfAttention {
 }
 
 impl CausalSelfAttention {
+    /// The output at the last position only, `[B, 1, d]`: the newest query attends to every
+    /// position (causality leaves it all of them). What acting needs from the last block.
+    pub fn forward_last(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, l, d] = x.dims();
+        let h = self.n_heads;
+        let dh = d / h;
+        let qkv = self.in_proj.forward(x);
+        let q = qkv.clone().slice([0..b, l - 1..l, 0..d]).reshape([b, 1, h, dh]).swap_dims(1, 2);
+        let split =
+            |i: usize| qkv.clone().narrow(2, i * d, d).reshape([b, l, h, dh]).swap_dims(1, 2);
+        let (k, v) = (split(1), split(2));
+        let scores = q.matmul(k.transpose()).div_scalar((dh as f32).sqrt());
+        let ctx = softmax(scores, 3).matmul(v).swap_dims(1, 2).reshape([b, 1, d]);
+        self.out_proj.forward(ctx)
+    }
+}
+
+impl CausalSelfAttention {
     /// Takes `nn.MultiheadAttention`'s `in_proj_weight/bias` and `out_proj` under `prefix`.
     pub fn load_torch(
         self,

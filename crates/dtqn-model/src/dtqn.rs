@@ -207,11 +207,24 @@ impl QNetwork for Dtqn {
 
     fn initial_state(&self, _device: &Device) -> Self::State {}
 
+    /// Computes only what the newest position needs: every block but the last runs on all
+    /// positions (their outputs are the last block's keys and values), the last block, the
+    /// LayerNorm and the head on the newest position alone.
     fn act(&self, history: Tensor<3>, _state: ()) -> (Tensor<1>, ()) {
         let [_, l, _] = history.dims();
-        let q = self.forward(history);
-        let a = q.dims()[2];
-        (q.slice([0..1, l - 1..l]).reshape([a]), ())
+        assert!(l <= self.context_len, "history of {l} exceeds the context length");
+        let mut x = self.dropout.forward(self.position.forward(self.embedding.forward(history)));
+        let n = self.layers.len();
+        for (i, layer) in self.layers.iter().enumerate() {
+            let g = &self.gates[i.min(self.gates.len() - 1)];
+            x = if i + 1 == n {
+                layer.forward_last(x, &g.attention, &g.ffn)
+            } else {
+                layer.forward(x, &g.attention, &g.ffn, false).0
+            };
+        }
+        let q = self.head2.forward(relu(self.head1.forward(self.norm.forward(x))));
+        (q.reshape([self.n_actions]), ())
     }
 
     fn context_len(&self) -> usize {

@@ -93,6 +93,28 @@ impl TransformerLayer {
 }
 
 impl TransformerLayer {
+    /// The block's output at the last position only, `[B, 1, d]` (acting, last block).
+    pub fn forward_last(&self, x: Tensor<3>, g1: &Gate, g2: &Gate) -> Tensor<3> {
+        let [b, l, d] = x.dims();
+        let last = x.clone().slice([0..b, l - 1..l, 0..d]);
+        match self.order {
+            LayerOrder::PostNorm => {
+                let a = self.attention.forward_last(x);
+                let x = self.norm1.forward(g1.forward(last, relu(a)));
+                let f = self.ffn(x.clone());
+                self.norm2.forward(g2.forward(x, relu(f)))
+            }
+            LayerOrder::IdentityMap => {
+                let a = self.attention.forward_last(self.norm1.forward(x));
+                let x = g1.forward(last, relu(a));
+                let f = self.ffn(self.norm2.forward(x.clone()));
+                g2.forward(x, relu(f))
+            }
+        }
+    }
+}
+
+impl TransformerLayer {
     /// Takes the reference's `TransformerLayer` under `prefix` (`attention`, `layernorm1/2`,
     /// `ffn.0/2`); its gates are loaded by the network, which may share them.
     pub fn load_torch(

@@ -114,3 +114,52 @@ fn attention_weights_are_causal_distributions() {
         }
     }
 }
+
+/// `act` computes only the newest position through the last block; it must equal the last row
+/// of the full forward for every variant and depth.
+#[test]
+fn acting_equals_the_last_row_of_the_full_forward_for_every_variant() {
+    use dtqn_model::dtqn::GateSharing;
+    use dtqn_model::gate::GateKind;
+    use dtqn_model::transformer::LayerOrder;
+    let device = Device::flex();
+    let base = DtqnConfig { d_model: 16, n_heads: 2, ..DtqnConfig::default() };
+    let variants = [
+        DtqnConfig { n_layers: 1, ..base.clone() },
+        DtqnConfig { n_layers: 3, ..base.clone() },
+        DtqnConfig { gate: GateKind::Gru, ..base.clone() },
+        DtqnConfig {
+            gate: GateKind::Gru,
+            gate_sharing: GateSharing::PerLayerGtrxl,
+            layer_order: LayerOrder::IdentityMap,
+            ..base.clone()
+        },
+        DtqnConfig { layer_order: LayerOrder::IdentityMap, ..base.clone() },
+        DtqnConfig { position: PositionKind::None, ..base.clone() },
+    ];
+    let spec = InputSpec { context_len: 8, ..gridverse_spec() };
+    for (i, cfg) in variants.iter().enumerate() {
+        let net = cfg.init(&spec, 9, &device);
+        // Non-zero positions, so that position handling is exercised too.
+        let mut net = net;
+        if let Some(t) = &net.position.table {
+            let v = to_vec(t.val())
+                .iter()
+                .enumerate()
+                .map(|(j, _)| (j as f32 * 0.37).sin() * 0.1)
+                .collect();
+            net.position.table = Some(burn::module::Param::from_tensor(Tensor::from_data(
+                TensorData::new(v, [8, 16]),
+                &device,
+            )));
+        }
+        for l in [1, 5, 8] {
+            let hist = obs(1, l, 6, i as u32, &device);
+            let (q_act, ()) = net.act(hist.clone(), ());
+            let q_full = net.forward(hist).slice([0..1, l - 1..l]).reshape([6]);
+            let (a, f) = (to_vec(q_act), to_vec(q_full));
+            let diff = a.iter().zip(&f).map(|(u, v)| (u - v).abs()).fold(0.0, f32::max);
+            assert!(diff < 1e-5, "variant {i}, L {l}: {diff}");
+        }
+    }
+}

@@ -226,7 +226,16 @@ impl WithNetwork for ParityJob<'_> {
             let (e, _) = flat3(expected);
             lines.push(ParityLine {
                 field: "q_values_unpadded_row1".into(),
-                max_abs_diff: max_diff(host(net.forward(row)), &e),
+                max_abs_diff: max_diff(host(net.forward(row.clone())), &e),
+                tolerance: tol,
+            });
+            // The acting path (which may compute only the newest position) against the
+            // recorded Q-values of row 1's last real step.
+            let (q_act, _) = net.act(row, net.initial_state(dev));
+            let a = case.n_actions;
+            lines.push(ParityLine {
+                field: "act_row1_last".into(),
+                max_abs_diff: max_diff(host(q_act), &e[(n - 1) * a..n * a]),
                 tolerance: tol,
             });
         }

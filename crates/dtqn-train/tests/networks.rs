@@ -39,6 +39,7 @@ fn every_carried_case_matches_the_reference() {
         "param_count",
         "q_values",
         "q_values_unpadded_row1",
+        "act_row1_last",
         "attention_head_mean",
         "q_values_stepwise_row0",
     ] {
