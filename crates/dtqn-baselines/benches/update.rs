@@ -12,6 +12,10 @@ use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
 use dtqn_model::{InputSpec, ObsKind, QNetworkConfig};
 use std::time::Duration;
 
+/// The allocator the `dtqn` binary uses (it reuses freed tensor memory).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const B: usize = 32;
 const K: usize = 50;
 const D: usize = 6;
