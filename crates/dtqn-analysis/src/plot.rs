@@ -256,7 +256,27 @@ fn draw_heatmaps<DB: DrawingBackend>(
     range: (f64, f64),
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
-    let areas = root.split_evenly((1, maps.len()));
+    let (w, h) = root.dim_in_pixel();
+    let (body, legend) = root.split_vertically(h - 34);
+    // The colour scale: a bar from the low to the high end of `range`, labelled at both ends
+    // and in the middle.
+    let (x0, x1, y) = (w as i32 / 2 - 150, w as i32 / 2 + 150, 6);
+    for i in 0..(x1 - x0) {
+        let v = range.0 + (range.1 - range.0) * f64::from(i) / f64::from(x1 - x0);
+        legend.draw(&Rectangle::new(
+            [(x0 + i, y), (x0 + i + 1, y + 12)],
+            color_of(v, range.0, range.1).filled(),
+        ))?;
+    }
+    let style = ("sans-serif", 12);
+    legend.draw(&Text::new(format!("{}", range.0), (x0 - 28, y), style))?;
+    legend.draw(&Text::new(format!("{}", range.1), (x1 + 6, y), style))?;
+    legend.draw(&Text::new(
+        format!("{}", (range.0 + range.1) / 2.0),
+        (w as i32 / 2 - 4, y + 14),
+        style,
+    ))?;
+    let areas = body.split_evenly((1, maps.len()));
     for (m, area) in maps.iter().zip(areas) {
         let n = m.n as i32;
         let mut chart = ChartBuilder::on(&area)
@@ -286,7 +306,7 @@ pub fn write_heatmaps(maps: &[Heatmap], range: (f64, f64), stem: &Path) -> Resul
         return Err(PlotError::Empty(stem.display().to_string()));
     }
     fonts();
-    let size = (360 * maps.len() as u32, 380);
+    let size = (360 * maps.len() as u32, 414);
     let png = stem.with_extension("png");
     draw_heatmaps(&BitMapBackend::new(&png, size).into_drawing_area(), maps, range)
         .map_err(err(&png))?;

@@ -128,14 +128,14 @@ pub fn position_figure(runs: &[PlannedRun], stem: &Path) -> anyhow::Result<()> {
         kd = Some((k, d));
         let v = table.into_data().try_to_vec::<f32>().expect("f32 table");
         maps.push(Heatmap {
-            title: format!("{} (learned)", cfg.env.name),
+            title: format!("{} (learned), cosine similarity", cfg.env.name),
             values: cosine_matrix(&v, k, d),
             n: k,
         });
     }
     let (k, d) = kd.context("no runs for the positional-encoding figure")?;
     maps.push(Heatmap {
-        title: "sinusoidal".into(),
+        title: "sinusoidal, cosine similarity".into(),
         values: cosine_matrix(&sinusoidal_table(k, d), k, d),
         n: k,
     });
