@@ -9,11 +9,11 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use dtqn_baselines::DarqnInput;
 use dtqn_envs::{list_envs, make_env};
+use dtqn_model::QNetworkConfig;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::torch::FromTorch;
 use dtqn_model::transformer::LayerOrder;
-use dtqn_model::{QNetwork, QNetworkConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -475,25 +475,6 @@ fn cmd_parity(cases: &[PathBuf], device: DeviceChoice) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Builds the network of a config and reports its parameter counts.
-struct CountJob<'a>(&'a RunConfig);
-
-impl WithNetwork for CountJob<'_> {
-    type Output = anyhow::Result<(usize, usize)>;
-
-    fn run<C>(self, net_cfg: C) -> Self::Output
-    where
-        C: QNetworkConfig,
-        C::Network: FromTorch,
-    {
-        let cfg = self.0;
-        let env = make_env(&cfg.env)?;
-        let spec = input_spec(env.as_ref(), cfg.train.context_len);
-        let net = net_cfg.init(&spec, cfg.seed, &burn::tensor::Device::flex());
-        Ok((net.reference_param_count(), net.trainable_param_count()))
-    }
-}
-
 fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow::Result<()> {
     if steps == 0 {
         bail!("--steps must be at least 1");
@@ -519,7 +500,7 @@ fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow::Result<()>
 
 fn cmd_params(args: &NetworkArgs) -> anyhow::Result<()> {
     let cfg = args.resolve()?;
-    let (total, trainable) = with_network(&NetworkChoice::of(&cfg), CountJob(&cfg))?;
+    let (total, trainable) = crate::networks::param_counts(&cfg)?;
     println!("total: {total}");
     println!("trainable: {trainable}");
     Ok(())
@@ -542,8 +523,7 @@ impl WithNetwork for ImportJob<'_> {
         use burn::module::Module;
         let cfg = self.cfg;
         let device = burn::tensor::Device::flex();
-        let env = make_env(&cfg.env)?;
-        let spec = input_spec(env.as_ref(), cfg.train.context_len);
+        let spec = trainer::run_input_spec(cfg)?;
         let state = crate::load_state_dict(self.file)?;
         let net = net_cfg.init(&spec, cfg.seed, &device).load_torch(&state, &device).with_context(
             || {

@@ -125,6 +125,13 @@ pub struct ExplorationConfig {
     pub duration: Option<u64>,
 }
 
+impl ExplorationConfig {
+    /// A truly linear schedule from `start` to `end` over `duration` steps.
+    pub fn linear(start: f64, end: f64, duration: u64) -> Self {
+        Self { schedule: ScheduleKind::Linear, start, end, duration: Some(duration) }
+    }
+}
+
 impl Default for ExplorationConfig {
     fn default() -> Self {
         Self { schedule: ScheduleKind::Geometric, start: 1.0, end: 0.1, duration: None }
@@ -252,12 +259,7 @@ fn demo() -> RunConfig {
     c.train.buffer_capacity = 20_000;
     c.train.lr = 1e-3;
     c.train.target_update_period = 250;
-    c.exploration = ExplorationConfig {
-        schedule: ScheduleKind::Linear,
-        start: 1.0,
-        end: 0.05,
-        duration: Some(1_500),
-    };
+    c.exploration = ExplorationConfig::linear(1.0, 0.05, 1_500);
     c.eval.period = 250;
     c.eval.episodes = 20;
     c
@@ -278,12 +280,7 @@ fn smoke_heavenhell() -> RunConfig {
     c.train.lr = 1e-3;
     c.train.gamma = 0.9;
     c.train.target_update_period = 1_000;
-    c.exploration = ExplorationConfig {
-        schedule: ScheduleKind::Linear,
-        start: 1.0,
-        end: 0.1,
-        duration: Some(40_000),
-    };
+    c.exploration = ExplorationConfig::linear(1.0, 0.1, 40_000);
     c.eval.period = 1_000;
     c
 }
@@ -297,12 +294,7 @@ fn smoke_memory_cards() -> RunConfig {
     c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
     c.train.prefill_steps = 5_000;
     c.train.buffer_capacity = 100_000;
-    c.exploration = ExplorationConfig {
-        schedule: ScheduleKind::Linear,
-        start: 1.0,
-        end: 0.1,
-        duration: Some(20_000),
-    };
+    c.exploration = ExplorationConfig::linear(1.0, 0.1, 20_000);
     c.eval.period = 2_000;
     c
 }

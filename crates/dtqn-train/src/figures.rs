@@ -3,7 +3,7 @@
 
 use crate::config::{ModelKind, RunConfig};
 use crate::reproduce::PlannedRun;
-use crate::trainer::{act_q, argmax, input_spec};
+use crate::trainer::argmax;
 use anyhow::{Context, bail};
 use burn::tensor::{Device, Tensor, TensorData};
 use dtqn_analysis::plot::{AttentionBars, Heatmap, write_attention_bars, write_heatmaps};
@@ -20,8 +20,7 @@ pub fn load_dtqn(dir: &Path, device: &Device) -> anyhow::Result<(Dtqn, RunConfig
     if cfg.model != ModelKind::Dtqn {
         bail!("{}: a {} run; this figure needs a DTQN agent", dir.display(), cfg.model.name());
     }
-    let env = make_env(&cfg.env)?;
-    let spec = input_spec(env.as_ref(), cfg.train.context_len);
+    let spec = crate::trainer::run_input_spec(&cfg)?;
     let net = cfg.network.init(&spec, cfg.seed, device);
     Ok((crate::trainer::load_module(net, policy.weights)?, cfg))
 }
@@ -63,7 +62,8 @@ pub fn attention_figure(run: &PlannedRun, title: &str, stem: &Path) -> anyhow::R
         thumbs.push(thumbnail(&obs));
         let l = history.len() / d;
         let x = Tensor::<3>::from_data(TensorData::new(history.clone(), [1, l, d]), &device);
-        let (_, layers) = net.forward_with_attention(x);
+        // One forward gives both the weights and the greedy action (the last row's Q-values).
+        let (q, layers) = net.forward_with_attention(x);
         let means = dtqn_model::attention::head_mean(&layers);
         let last = means.last().context("DTQN returns attention weights")?.clone();
         // [1, L, L], head-averaged → the row of the newest position.
@@ -73,7 +73,9 @@ pub fn attention_figure(run: &PlannedRun, title: &str, stem: &Path) -> anyhow::R
             .try_to_vec::<f32>()
             .expect("f32 weights");
         weights.push(row.into_iter().map(f64::from).collect::<Vec<_>>());
-        let (q, ()) = act_q(&net, &history, d, (), &device);
+        let a = q.dims()[2];
+        let q: Vec<f32> =
+            q.slice([0..1, l - 1..l]).reshape([a]).into_data().try_to_vec().expect("f32 Q");
         let step = env.step(argmax(&q))?;
         if step.done() {
             break;

@@ -7,8 +7,8 @@
 use crate::config::{BaselineOptions, ModelKind, RunConfig};
 use dtqn_baselines::{AdrqnConfig, AttnConfig, DarqnConfig, DqnConfig, DrqnConfig};
 use dtqn_model::DtqnConfig;
-use dtqn_model::QNetworkConfig;
 use dtqn_model::torch::FromTorch;
+use dtqn_model::{QNetwork, QNetworkConfig};
 
 /// Which network, with every setting its construction reads.
 #[derive(Clone, Debug, PartialEq)]
@@ -74,4 +74,23 @@ pub fn with_network<J: WithNetwork>(choice: &NetworkChoice, job: J) -> J::Output
             position: n.position,
         }),
     }
+}
+
+/// The parameter counts of the network `cfg` trains: (total as the reference prints it,
+/// trainable).
+pub fn param_counts(cfg: &RunConfig) -> anyhow::Result<(usize, usize)> {
+    struct Count<'a>(&'a RunConfig);
+    impl WithNetwork for Count<'_> {
+        type Output = anyhow::Result<(usize, usize)>;
+        fn run<C>(self, net_cfg: C) -> Self::Output
+        where
+            C: QNetworkConfig,
+            C::Network: FromTorch,
+        {
+            let spec = crate::trainer::run_input_spec(self.0)?;
+            let net = net_cfg.init(&spec, self.0.seed, &burn::tensor::Device::flex());
+            Ok((net.reference_param_count(), net.trainable_param_count()))
+        }
+    }
+    with_network(&NetworkChoice::of(cfg), Count(cfg))
 }

@@ -8,16 +8,14 @@
 
 use crate::config::{ExplorationConfig, ModelKind, RunConfig, paper_config};
 use crate::device::DeviceChoice;
-use crate::networks::{NetworkChoice, WithNetwork, with_network};
-use crate::schedule::ScheduleKind;
 use anyhow::{Context, bail};
 use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis, colors};
 use dtqn_analysis::table::{Table, write_aggregated_csv};
 use dtqn_analysis::{EvalRecord, Metric, aggregate, final_success, mean_stderr};
+use dtqn_model::DtqnConfig;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
-use dtqn_model::{DtqnConfig, QNetwork, QNetworkConfig};
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -66,12 +64,7 @@ impl Scale {
                 c.train.buffer_capacity = 10_000;
                 c.train.lr = 1e-3;
                 c.train.target_update_period = 500;
-                c.exploration = ExplorationConfig {
-                    schedule: ScheduleKind::Linear,
-                    start: 1.0,
-                    end: 0.1,
-                    duration: Some(1_000),
-                };
+                c.exploration = ExplorationConfig::linear(1.0, 0.1, 1_000);
                 c.eval.period = 250;
                 c.eval.episodes = 5;
                 c.eval.max_steps_without_limit = Some(200);
@@ -84,12 +77,7 @@ impl Scale {
                 c.train.context_len = 25;
                 c.train.buffer_capacity = 100_000;
                 c.train.target_update_period = 2_500;
-                c.exploration = ExplorationConfig {
-                    schedule: ScheduleKind::Linear,
-                    start: 1.0,
-                    end: 0.1,
-                    duration: Some(20_000),
-                };
+                c.exploration = ExplorationConfig::linear(1.0, 0.1, 20_000);
                 c.eval.period = 2_500;
                 c.eval.max_steps_without_limit = Some(1_000);
             }
@@ -666,21 +654,6 @@ fn hyperparameter_table(spec: &FigureSpec, scale: Scale) -> anyhow::Result<Table
     })
 }
 
-struct CountJob<'a>(&'a RunConfig);
-
-impl WithNetwork for CountJob<'_> {
-    type Output = anyhow::Result<usize>;
-    fn run<C>(self, net_cfg: C) -> Self::Output
-    where
-        C: QNetworkConfig,
-        C::Network: dtqn_model::torch::FromTorch,
-    {
-        let env = dtqn_envs::make_env(&self.0.env)?;
-        let spec = crate::trainer::input_spec(env.as_ref(), self.0.train.context_len);
-        Ok(net_cfg.init(&spec, 1, &burn::tensor::Device::flex()).reference_param_count())
-    }
-}
-
 fn model_table(runs: &[PlannedRun]) -> anyhow::Result<Table> {
     let mut rows = Vec::new();
     let mut series: Vec<SeriesKind> = runs.iter().map(|r| r.series).collect();
@@ -688,7 +661,7 @@ fn model_table(runs: &[PlannedRun]) -> anyhow::Result<Table> {
     for s in series {
         let of: Vec<&PlannedRun> = runs.iter().filter(|r| r.series == s).collect();
         let cfg = &of[0].config;
-        let params = with_network(&NetworkChoice::of(cfg), CountJob(cfg))?;
+        let (params, _) = crate::networks::param_counts(cfg)?;
         let logs = load_runs(&of)?;
         // Hours per step from each run's last evaluation (prefill and evaluations included).
         let per_step: Vec<f64> = logs

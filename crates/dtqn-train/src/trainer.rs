@@ -82,6 +82,11 @@ pub fn input_spec(env: &dyn Environment, context_len: usize) -> InputSpec {
     }
 }
 
+/// The network input layout of the run `cfg` describes (its domain and context length).
+pub fn run_input_spec(cfg: &RunConfig) -> anyhow::Result<InputSpec> {
+    Ok(input_spec(make_env(&cfg.env)?.as_ref(), cfg.train.context_len))
+}
+
 /// Index of the first maximum (PyTorch's `argmax` tie rule).
 pub fn argmax(values: &[f32]) -> usize {
     let mut best = 0;
