@@ -4,9 +4,16 @@
 //! * `ci` — the checks of `.ci/run` (fmt, clippy, tests), for running before a push;
 //! * `reproduce ID [OPTIONS]` — builds the `dtqn` binary (release) and runs
 //!   `dtqn reproduce ID [OPTIONS]`: the runs, the aggregation and the figure or table;
+//! * `bench-vs-torch [--rounds N] [--reps N] [--models dtqn,drqn]` — the training update in burn
+//!   and in PyTorch (`bench/pytorch/`), alternately, one thread each; installs PyTorch from PyPI
+//!   into a virtual environment when missing;
+//! * `gpu-check [--steps N]` — for a machine with a GPU: builds with wgpu, runs the parity cases
+//!   on it and times the real training loop there;
 //! * `slurm-check` — proves `--emit slurm` against a real single-node Slurm: installs Debian's
 //!   `slurm-wlm` and `munge` when missing, starts them on localhost, submits a two-run array and
 //!   checks that both runs finished.
+
+mod bench;
 
 use std::process::{Command, ExitCode};
 
@@ -19,7 +26,14 @@ fn cargo(args: &[&str]) -> bool {
 }
 
 fn dtqn_binary() -> Option<std::path::PathBuf> {
-    if !cargo(&["build", "--release", "-p", "dtqn-train", "--bin", "dtqn"]) {
+    dtqn_binary_with(&[])
+}
+
+/// Builds `dtqn` (release) with `extra` cargo arguments (e.g. features) and returns its path.
+fn dtqn_binary_with(extra: &[&str]) -> Option<std::path::PathBuf> {
+    let mut args = vec!["build", "--release", "-p", "dtqn-train", "--bin", "dtqn"];
+    args.extend_from_slice(extra);
+    if !cargo(&args) {
         return None;
     }
     let target = std::env::var("CARGO_TARGET_DIR")
@@ -84,6 +98,54 @@ fn slurm_check() -> Result<(), String> {
     Ok(())
 }
 
+/// What `gpu-check` runs after building: the parity cases on wgpu, then the real loop timed.
+fn gpu_check_commands(steps: u64, cases: &[String]) -> Vec<Vec<String>> {
+    let mut parity = vec!["parity".to_string()];
+    parity.extend(cases.iter().cloned());
+    parity.extend(["--device".into(), "wgpu".into()]);
+    let s = steps.to_string();
+    let bench = |env: &str| -> Vec<String> {
+        ["bench", "--env", env, "--device", "wgpu", "--steps", &s, "--prefill", "2000"]
+            .map(String::from)
+            .to_vec()
+    };
+    vec![parity, bench("gv-memory-5x5"), bench("heavenhell")]
+}
+
+fn gpu_check(args: &[String]) -> Result<(), String> {
+    let steps = match args {
+        [] => 2_000,
+        [flag, n] if flag == "--steps" => n
+            .parse::<u64>()
+            .ok()
+            .filter(|n| *n > 0)
+            .ok_or_else(|| format!("--steps wants a positive integer, not `{n}`"))?,
+        _ => return Err("usage: cargo xtask gpu-check [--steps N]".into()),
+    };
+    // What the machine has, for the record (either tool may be missing).
+    for (tool, arg) in [("nvidia-smi", "-L"), ("vulkaninfo", "--summary")] {
+        if let Ok(out) = Command::new(tool).arg(arg).output() {
+            let text = String::from_utf8_lossy(&out.stdout);
+            for line in text.lines().filter(|l| l.contains("GPU") || l.contains("deviceName")) {
+                println!("adapter: {}", line.trim());
+            }
+        }
+    }
+    let bin = dtqn_binary_with(&["--features", "wgpu"]).ok_or("building dtqn with wgpu failed")?;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut cases = vec![root.join("crates/dtqn-train/tests/data/golden")];
+    let shared = root.join("../shared/golden-networks");
+    if shared.join("INDEX.json").exists() {
+        cases.push(shared);
+    }
+    let cases: Vec<String> = cases.iter().map(|p| p.to_string_lossy().into_owned()).collect();
+    for cmd in gpu_check_commands(steps, &cases) {
+        run(Command::new(&bin).args(&cmd))?;
+    }
+    println!("gpu-check: parity passed on wgpu; steps_per_s above (aim: >= 1050 on one H100)");
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
@@ -95,6 +157,20 @@ fn main() -> ExitCode {
             ];
             if steps.iter().all(|s| cargo(s)) { ExitCode::SUCCESS } else { ExitCode::FAILURE }
         }
+        Some("bench-vs-torch") => match bench::bench_vs_torch(&args[1..]) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: bench-vs-torch: {e}");
+                ExitCode::FAILURE
+            }
+        },
+        Some("gpu-check") => match gpu_check(&args[1..]) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: gpu-check: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Some("slurm-check") => match slurm_check() {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
@@ -116,9 +192,24 @@ fn main() -> ExitCode {
         }
         _ => {
             eprintln!(
-                "usage: cargo xtask ci | cargo xtask slurm-check | cargo xtask reproduce ID [--scale smoke|small|paper] [--seeds N] [--jobs N] [--device D] [--out DIR] [--plot-only] [--dry-run] [--emit slurm DIR]"
+                "usage: cargo xtask ci | cargo xtask slurm-check | cargo xtask bench-vs-torch [--rounds N] [--reps N] [--models dtqn,drqn] | cargo xtask gpu-check [--steps N] | cargo xtask reproduce ID [--scale smoke|small|paper] [--seeds N] [--jobs N] [--device D] [--out DIR] [--plot-only] [--dry-run] [--emit slurm DIR]"
             );
             ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gpu_check_runs_parity_then_the_loop_on_wgpu() {
+        let cmds = gpu_check_commands(2_000, &["cases".to_string()]);
+        assert_eq!(cmds[0], ["parity", "cases", "--device", "wgpu"]);
+        for (cmd, env) in cmds[1..].iter().zip(["gv-memory-5x5", "heavenhell"]) {
+            let s = cmd.join(" ");
+            assert!(s.starts_with(&format!("bench --env {env} --device wgpu --steps 2000")), "{s}");
         }
     }
 }

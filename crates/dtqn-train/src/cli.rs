@@ -92,6 +92,19 @@ enum Command {
         #[arg(long, default_value_t = 2_000)]
         prefill: u64,
     },
+    /// Time the training update alone on a synthetic batch of full windows (and the acting
+    /// forward on a full history): prints `update_ms_median` and `act_ms_median`. With
+    /// `--env gv-memory-5x5` this is the update `bench/pytorch/bench_update.py` times.
+    BenchUpdate {
+        #[command(flatten)]
+        network: NetworkArgs,
+        /// Timed updates.
+        #[arg(long, default_value_t = 30)]
+        reps: usize,
+        /// Untimed updates first.
+        #[arg(long, default_value_t = 5)]
+        warmup: usize,
+    },
     /// Print a network's parameter counts (`total` as the reference prints it, `trainable`).
     Params(NetworkArgs),
     /// Convert a policy trained with the reference (`torch.save(state_dict)`) into a policy file
@@ -208,6 +221,9 @@ struct NetworkArgs {
     /// A TOML file overlaid on the paper's settings (e.g. another d_model).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Backend [default: flex, or the config file's].
+    #[arg(long, value_enum)]
+    device: Option<DeviceChoice>,
     #[command(flatten)]
     variant: VariantArgs,
 }
@@ -221,6 +237,9 @@ impl NetworkArgs {
             cfg = cfg.overlay_toml(&text, &path.display().to_string())?;
         }
         cfg.model = ModelKind::parse(&self.model)?;
+        if let Some(d) = self.device {
+            cfg.device = d;
+        }
         self.variant.apply(&mut cfg);
         cfg.resolve()
     }
@@ -498,6 +517,22 @@ fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow::Result<()>
     Ok(())
 }
 
+fn cmd_bench_update(args: &NetworkArgs, reps: usize, warmup: usize) -> anyhow::Result<()> {
+    let cfg = args.resolve()?;
+    eprintln!(
+        "bench-update: {} on {} (batch {}, k {}, d_model {}), {warmup} + {reps} updates",
+        cfg.model.name(),
+        cfg.env.name,
+        cfg.train.batch_size,
+        cfg.train.context_len,
+        cfg.network.d_model
+    );
+    let r = trainer::bench_update(&cfg, reps, warmup)?;
+    println!("update_ms_median: {:.3}", r.update_ms_median);
+    println!("act_ms_median: {:.4}", r.act_ms_median);
+    Ok(())
+}
+
 fn cmd_params(args: &NetworkArgs) -> anyhow::Result<()> {
     let cfg = args.resolve()?;
     let (total, trainable) = crate::networks::param_counts(&cfg)?;
@@ -575,6 +610,7 @@ pub fn main() -> ExitCode {
         Command::Parity { cases, device } => cmd_parity(&cases, device),
         Command::Params(a) => cmd_params(&a),
         Command::Bench { network, steps, prefill } => cmd_bench(&network, steps, prefill),
+        Command::BenchUpdate { network, reps, warmup } => cmd_bench_update(&network, reps, warmup),
         Command::Reproduce(a) => cmd_reproduce(a),
         Command::Plot { runs, out, raw } => crate::reproduce::plot_runs(&runs, &out, raw),
         Command::ImportTorch { file, network, out } => cmd_import_torch(&file, &network, &out),

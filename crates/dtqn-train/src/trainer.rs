@@ -670,6 +670,74 @@ pub struct BenchReport {
     pub peak_rss_mb: f64,
 }
 
+/// What `dtqn bench-update` measured: the training update alone on a fixed synthetic batch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UpdateBenchReport {
+    /// Median of one update: the three forwards, loss, backward, clip, optimizer step.
+    pub update_ms_median: f64,
+    /// Median of one acting forward on a full history of `context_len` observations.
+    pub act_ms_median: f64,
+}
+
+/// Times `reps` training updates (after `warmup` untimed ones) of `cfg`'s network on a synthetic
+/// batch of `batch_size` full windows, and as many acting forwards on a full history: the same
+/// work as `cargo bench -p dtqn-model`, in the shape `bench/pytorch/bench_update.py` times.
+pub fn bench_update(
+    cfg: &RunConfig,
+    reps: usize,
+    warmup: usize,
+) -> anyhow::Result<UpdateBenchReport> {
+    if reps == 0 {
+        bail!("--reps must be at least 1");
+    }
+    let cfg = cfg.clone().resolve()?;
+    with_network(&NetworkChoice::of(&cfg), UpdateBenchJob { cfg: &cfg, reps, warmup })
+}
+
+struct UpdateBenchJob<'a> {
+    cfg: &'a RunConfig,
+    reps: usize,
+    warmup: usize,
+}
+
+impl WithNetwork for UpdateBenchJob<'_> {
+    type Output = anyhow::Result<UpdateBenchReport>;
+
+    fn run<C>(self, net_cfg: C) -> Self::Output
+    where
+        C: QNetworkConfig,
+        C::Network: FromTorch,
+    {
+        let mut lp = Loop::new(net_cfg, self.cfg.clone(), Path::new("."))?;
+        let k = lp.cfg.train.context_len;
+        let batch =
+            TdBatch::synthetic(lp.cfg.train.batch_size, k, lp.obs_dim, lp.n_actions, 0, &lp.device);
+        let mut update = Vec::with_capacity(self.reps);
+        for i in 0..self.warmup + self.reps {
+            let t = Instant::now();
+            lp.apply_update(&batch);
+            if i >= self.warmup {
+                update.push(t.elapsed().as_secs_f64());
+            }
+        }
+        let acting = lp.policy.valid();
+        let values: Vec<f32> = (0..k * lp.obs_dim).map(|i| (2 + i % 12) as f32).collect();
+        let history =
+            Tensor::<3>::from_data(TensorData::new(values, [1, k, lp.obs_dim]), &lp.device);
+        let mut act = Vec::new();
+        for i in 0..20 + self.reps.max(200) {
+            let state = acting.initial_state(&lp.device);
+            let t = Instant::now();
+            let (q, _) = acting.act(history.clone(), state);
+            let _ = q.into_data();
+            if i >= 20 {
+                act.push(t.elapsed().as_secs_f64());
+            }
+        }
+        Ok(UpdateBenchReport { update_ms_median: median_ms(update), act_ms_median: median_ms(act) })
+    }
+}
+
 fn median_ms(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v.get(v.len() / 2).map_or(f64::NAN, |s| s * 1e3)
