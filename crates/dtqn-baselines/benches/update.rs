@@ -37,7 +37,7 @@ fn time_update<C: QNetworkConfig>(c: &mut Criterion, name: &str, cfg: C) {
     let mut policy = Some(cfg.init(&gridverse(), 1, &ad));
     let target = policy.as_ref().unwrap().valid();
     let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
-    let batch = TdBatch::synthetic(B, K, D, 6, 0, &device);
+    let batch = TdBatch::synthetic(&gridverse(), B, 0, &device);
     let ucfg = UpdateConfig {
         gamma: 0.99,
         lr: 3e-4,

@@ -38,7 +38,7 @@ fn bench(c: &mut Criterion) {
     let mut policy = Some(cfg.init(&gridverse(), 1, &ad));
     let target = cfg.init(&gridverse(), 2, &device);
     let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
-    let batch = TdBatch::synthetic(B, K, D, 6, 0, &device);
+    let batch = TdBatch::synthetic(&gridverse(), B, 0, &device);
     let ucfg = UpdateConfig {
         gamma: 0.99,
         lr: 3e-4,

@@ -1,7 +1,7 @@
 //! One double-DQN training update (REFERENCE-BEHAVIOUR §4.4), shared by the trainer and the
 //! benchmarks: TD targets, MSE loss, backward, global gradient-norm clipping, optimizer step.
 
-use crate::qnetwork::{QNetwork, Windows};
+use crate::qnetwork::{InputSpec, ObsKind, QNetwork, Windows};
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -84,20 +84,20 @@ impl TdBatch {
 }
 
 impl TdBatch {
-    /// A batch of random full windows for benchmarks: integer features in `2..15`, reward
-    /// −0.05, every 17th step terminal, no padding.
-    pub fn synthetic(
-        b: usize,
-        k: usize,
-        d: usize,
-        n_actions: usize,
-        seed: u64,
-        device: &Device,
-    ) -> Self {
+    /// A batch of `b` random full windows of `spec`'s shape for benchmarks: features drawn from
+    /// `2..15` (narrowed to the real, non-padding values of a smaller vocabulary), reward −0.05,
+    /// every 17th step terminal, no padding.
+    pub fn synthetic(spec: &InputSpec, b: usize, seed: u64, device: &Device) -> Self {
         use rand::{Rng, SeedableRng};
+        let (k, d, n_actions) = (spec.context_len, spec.obs_dim, spec.n_actions);
+        let hi = match spec.obs_kind {
+            ObsKind::Discrete { vocab_size } => 15.min(vocab_size.saturating_sub(1).max(1) as i64),
+            ObsKind::Continuous => 15,
+        };
+        let lo = 2.min(hi - 1);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut feats =
-            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(2..15) as f32).collect() };
+            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(lo..hi) as f32).collect() };
         let (obs, next) = (feats(b * k * d), feats(b * k * d));
         let actions = (0..b * k).map(|_| rng.random_range(0..n_actions as i64)).collect();
         Self::from_vecs(

@@ -710,8 +710,8 @@ impl WithNetwork for UpdateBenchJob<'_> {
     {
         let mut lp = Loop::new(net_cfg, self.cfg.clone(), Path::new("."))?;
         let k = lp.cfg.train.context_len;
-        let batch =
-            TdBatch::synthetic(lp.cfg.train.batch_size, k, lp.obs_dim, lp.n_actions, 0, &lp.device);
+        let spec = run_input_spec(&lp.cfg)?;
+        let batch = TdBatch::synthetic(&spec, lp.cfg.train.batch_size, 0, &lp.device);
         let mut update = Vec::with_capacity(self.reps);
         for i in 0..self.warmup + self.reps {
             let t = Instant::now();
@@ -721,9 +721,7 @@ impl WithNetwork for UpdateBenchJob<'_> {
             }
         }
         let acting = lp.policy.valid();
-        let values: Vec<f32> = (0..k * lp.obs_dim).map(|i| (2 + i % 12) as f32).collect();
-        let history =
-            Tensor::<3>::from_data(TensorData::new(values, [1, k, lp.obs_dim]), &lp.device);
+        let history = batch.obs.clone().slice([0..1, 0..k, 0..lp.obs_dim]);
         let mut act = Vec::new();
         for i in 0..20 + self.reps.max(200) {
             let state = acting.initial_state(&lp.device);

@@ -274,3 +274,50 @@ fn bench_prints_only_key_value_lines_for_every_figure() {
     let (ok, _, err) = dtqn(&["bench", "--env", "cue-corridor", "--steps", "0"]);
     assert!(!ok && err.contains("--steps must be at least 1"), "{err}");
 }
+
+#[test]
+fn bench_update_prints_the_update_and_acting_medians() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(
+        &cfg,
+        "[network]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\ncontext_len = 6\nbatch_size = 4\n",
+    )
+    .unwrap();
+    for model in ["dtqn", "drqn", "attn"] {
+        let c = cfg.to_str().unwrap();
+        let args = ["bench-update", "--env", "cue-corridor", "--model", model, "--config", c];
+        let (ok, out, err) = dtqn(&[&args[..], &["--reps", "3", "--warmup", "1"]].concat());
+        assert!(ok, "{err}");
+        let lines: Vec<(&str, f64)> = out
+            .lines()
+            .map(|l| {
+                let (k, v) = l.split_once(": ").unwrap_or_else(|| panic!("not key: value: {l}"));
+                (k, v.parse::<f64>().unwrap())
+            })
+            .collect();
+        assert_eq!(
+            lines.iter().map(|(k, _)| *k).collect::<Vec<_>>(),
+            ["update_ms_median", "act_ms_median"]
+        );
+        assert!(lines.iter().all(|(_, v)| v.is_finite() && *v > 0.0), "{out}");
+        assert!(err.contains("batch 4, k 6, d_model 16"), "{err}");
+    }
+    assert_error(
+        &["bench-update", "--env", "cue-corridor", "--reps", "0"],
+        "--reps must be at least 1",
+    );
+}
+
+/// Without the `wgpu` feature every network command refuses `--device wgpu` with one clear line.
+#[cfg(not(feature = "wgpu"))]
+#[test]
+fn wgpu_without_the_feature_is_a_clear_error() {
+    for cmd in ["bench", "bench-update"] {
+        assert_error(
+            &[cmd, "--env", "cue-corridor", "--device", "wgpu"],
+            "rebuild with `--features",
+        );
+    }
+    assert_error(&["bench", "--env", "cue-corridor", "--device", "cuda"], "cuda");
+}
