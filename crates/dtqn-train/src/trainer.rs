@@ -690,49 +690,9 @@ pub fn bench_update(
     if reps == 0 {
         bail!("--reps must be at least 1");
     }
-    let cfg = cfg.clone().resolve()?;
-    with_network(&NetworkChoice::of(&cfg), UpdateBenchJob { cfg: &cfg, reps, warmup })
-}
-
-struct UpdateBenchJob<'a> {
-    cfg: &'a RunConfig,
-    reps: usize,
-    warmup: usize,
-}
-
-impl WithNetwork for UpdateBenchJob<'_> {
-    type Output = anyhow::Result<UpdateBenchReport>;
-
-    fn run<C>(self, net_cfg: C) -> Self::Output
-    where
-        C: QNetworkConfig,
-        C::Network: FromTorch,
-    {
-        let mut lp = Loop::new(net_cfg, self.cfg.clone(), Path::new("."))?;
-        let k = lp.cfg.train.context_len;
-        let spec = run_input_spec(&lp.cfg)?;
-        let batch = TdBatch::synthetic(&spec, lp.cfg.train.batch_size, 0, &lp.device);
-        let mut update = Vec::with_capacity(self.reps);
-        for i in 0..self.warmup + self.reps {
-            let t = Instant::now();
-            lp.apply_update(&batch);
-            if i >= self.warmup {
-                update.push(t.elapsed().as_secs_f64());
-            }
-        }
-        let acting = lp.policy.valid();
-        let history = batch.obs.clone().slice([0..1, 0..k, 0..lp.obs_dim]);
-        let mut act = Vec::new();
-        for i in 0..20 + self.reps.max(200) {
-            let state = acting.initial_state(&lp.device);
-            let t = Instant::now();
-            let (q, _) = acting.act(history.clone(), state);
-            let _ = q.into_data();
-            if i >= 20 {
-                act.push(t.elapsed().as_secs_f64());
-            }
-        }
-        Ok(UpdateBenchReport { update_ms_median: median_ms(update), act_ms_median: median_ms(act) })
+    match run_bench(cfg, BenchMode::Update { reps, warmup })? {
+        BenchOutcome::Update(r) => Ok(r),
+        BenchOutcome::Loop(_) => unreachable!("an update bench reports an update"),
     }
 }
 
@@ -756,18 +716,37 @@ pub fn peak_rss_mb() -> f64 {
 /// Runs the training loop of `cfg` for `steps` steps after `prefill` random steps, without
 /// evaluations or files, timing each phase.
 pub fn bench(cfg: &RunConfig, steps: u64, prefill: u64) -> anyhow::Result<BenchReport> {
+    match run_bench(cfg, BenchMode::Loop { steps, prefill })? {
+        BenchOutcome::Loop(r) => Ok(r),
+        BenchOutcome::Update(_) => unreachable!("a loop bench reports the loop"),
+    }
+}
+
+/// What a benchmark times.
+enum BenchMode {
+    /// The real loop: `prefill` random steps, then `steps` timed training steps.
+    Loop { steps: u64, prefill: u64 },
+    /// `warmup` + `reps` updates on a synthetic batch, then acting forwards.
+    Update { reps: usize, warmup: usize },
+}
+
+enum BenchOutcome {
+    Loop(BenchReport),
+    Update(UpdateBenchReport),
+}
+
+fn run_bench(cfg: &RunConfig, mode: BenchMode) -> anyhow::Result<BenchOutcome> {
     let cfg = cfg.clone().resolve()?;
-    with_network(&NetworkChoice::of(&cfg), BenchJob { cfg: &cfg, steps, prefill })
+    with_network(&NetworkChoice::of(&cfg), BenchJob { cfg: &cfg, mode })
 }
 
 struct BenchJob<'a> {
     cfg: &'a RunConfig,
-    steps: u64,
-    prefill: u64,
+    mode: BenchMode,
 }
 
 impl WithNetwork for BenchJob<'_> {
-    type Output = anyhow::Result<BenchReport>;
+    type Output = anyhow::Result<BenchOutcome>;
 
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
@@ -775,29 +754,42 @@ impl WithNetwork for BenchJob<'_> {
         C::Network: FromTorch,
     {
         let mut lp = Loop::new(net_cfg, self.cfg.clone(), Path::new("."))?;
-        let first = lp.env.reset(Some(lp.cfg.seed));
-        lp.begin_episode(&first);
-        for _ in 0..self.prefill.max(lp.cfg.train.batch_size as u64) {
-            let a = lp.explore_rng.random_range(0..lp.n_actions);
-            lp.env_step(a)?;
+        match self.mode {
+            BenchMode::Loop { steps, prefill } => {
+                lp.bench_loop(steps, prefill).map(BenchOutcome::Loop)
+            }
+            BenchMode::Update { reps, warmup } => {
+                lp.bench_update(reps, warmup).map(BenchOutcome::Update)
+            }
+        }
+    }
+}
+
+impl<N: QNetwork> Loop<N> {
+    fn bench_loop(&mut self, steps: u64, prefill: u64) -> anyhow::Result<BenchReport> {
+        let first = self.env.reset(Some(self.cfg.seed));
+        self.begin_episode(&first);
+        for _ in 0..prefill.max(self.cfg.train.batch_size as u64) {
+            let a = self.explore_rng.random_range(0..self.n_actions);
+            self.env_step(a)?;
         }
         let (mut act, mut env, mut sample, mut update) = (vec![], vec![], vec![], vec![]);
         let start = Instant::now();
-        for step in 0..self.steps {
+        for step in 0..steps {
             let t0 = Instant::now();
-            let a = lp.choose_action();
+            let a = self.choose_action();
             let t1 = Instant::now();
-            lp.env_step(a)?;
-            lp.epsilon.anneal();
+            self.env_step(a)?;
+            self.epsilon.anneal();
             let t2 = Instant::now();
-            let batch = lp.sample_batch();
+            let batch = self.sample_batch();
             let t3 = Instant::now();
             if let Some(batch) = batch {
-                lp.apply_update(&batch);
+                self.apply_update(&batch);
             }
             let t4 = Instant::now();
-            if step % lp.cfg.train.target_update_period == 0 {
-                lp.target = lp.policy.valid();
+            if step % self.cfg.train.target_update_period == 0 {
+                self.target = self.policy.valid();
             }
             act.push((t1 - t0).as_secs_f64());
             env.push((t2 - t1).as_secs_f64());
@@ -806,13 +798,40 @@ impl WithNetwork for BenchJob<'_> {
         }
         let secs = start.elapsed().as_secs_f64();
         Ok(BenchReport {
-            steps: self.steps,
-            steps_per_s: self.steps as f64 / secs.max(1e-12),
+            steps,
+            steps_per_s: steps as f64 / secs.max(1e-12),
             update_ms_median: median_ms(update),
             sample_ms_median: median_ms(sample),
             act_ms_median: median_ms(act),
             env_ms_median: median_ms(env),
             peak_rss_mb: peak_rss_mb(),
         })
+    }
+
+    fn bench_update(&mut self, reps: usize, warmup: usize) -> anyhow::Result<UpdateBenchReport> {
+        let k = self.cfg.train.context_len;
+        let spec = run_input_spec(&self.cfg)?;
+        let batch = TdBatch::synthetic(&spec, self.cfg.train.batch_size, 0, &self.device);
+        let mut update = Vec::with_capacity(reps);
+        for i in 0..warmup + reps {
+            let t = Instant::now();
+            self.apply_update(&batch);
+            if i >= warmup {
+                update.push(t.elapsed().as_secs_f64());
+            }
+        }
+        let acting = self.policy.valid();
+        let history = batch.obs.clone().slice([0..1, 0..k, 0..self.obs_dim]);
+        let mut act = Vec::new();
+        for i in 0..20 + reps.max(200) {
+            let state = acting.initial_state(&self.device);
+            let t = Instant::now();
+            let (q, _) = acting.act(history.clone(), state);
+            let _ = q.into_data();
+            if i >= 20 {
+                act.push(t.elapsed().as_secs_f64());
+            }
+        }
+        Ok(UpdateBenchReport { update_ms_median: median_ms(update), act_ms_median: median_ms(act) })
     }
 }

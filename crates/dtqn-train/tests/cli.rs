@@ -222,15 +222,29 @@ fn variant_flags_reach_the_resolved_config() {
     assert_error(&["train", "--env", "cue-corridor", "--pos", "rope"], "rope");
 }
 
-#[test]
-fn bench_prints_only_key_value_lines_for_every_figure() {
+/// A small network's config file in a fresh directory (kept alive by the returned guard).
+fn small_config(extra: &str) -> (tempfile::TempDir, String) {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("small.toml");
-    std::fs::write(
-        &cfg,
-        "[network]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\ncontext_len = 6\n",
-    )
-    .unwrap();
+    let text = "[network]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\ncontext_len = 6\n";
+    std::fs::write(&cfg, format!("{text}{extra}")).unwrap();
+    let path = cfg.to_str().unwrap().to_string();
+    (dir, path)
+}
+
+/// Every stdout line as `key: number`.
+fn key_values(out: &str) -> Vec<(&str, f64)> {
+    out.lines()
+        .map(|l| {
+            let (k, v) = l.split_once(": ").unwrap_or_else(|| panic!("not key: value: {l}"));
+            (k, v.parse::<f64>().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn bench_prints_only_key_value_lines_for_every_figure() {
+    let (_dir, cfg) = small_config("");
     for model in ["dtqn", "drqn"] {
         let (ok, out, err) = dtqn(&[
             "bench",
@@ -243,16 +257,10 @@ fn bench_prints_only_key_value_lines_for_every_figure() {
             "--prefill",
             "100",
             "--config",
-            cfg.to_str().unwrap(),
+            &cfg,
         ]);
         assert!(ok, "{err}");
-        let keys: Vec<(&str, f64)> = out
-            .lines()
-            .map(|l| {
-                let (k, v) = l.split_once(": ").unwrap_or_else(|| panic!("not key: value: {l}"));
-                (k, v.parse::<f64>().unwrap())
-            })
-            .collect();
+        let keys = key_values(&out);
         let names: Vec<&str> = keys.iter().map(|(k, _)| *k).collect();
         assert_eq!(
             names,
@@ -277,25 +285,12 @@ fn bench_prints_only_key_value_lines_for_every_figure() {
 
 #[test]
 fn bench_update_prints_the_update_and_acting_medians() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("small.toml");
-    std::fs::write(
-        &cfg,
-        "[network]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\ncontext_len = 6\nbatch_size = 4\n",
-    )
-    .unwrap();
+    let (_dir, cfg) = small_config("batch_size = 4\n");
     for model in ["dtqn", "drqn", "attn"] {
-        let c = cfg.to_str().unwrap();
-        let args = ["bench-update", "--env", "cue-corridor", "--model", model, "--config", c];
+        let args = ["bench-update", "--env", "cue-corridor", "--model", model, "--config", &cfg];
         let (ok, out, err) = dtqn(&[&args[..], &["--reps", "3", "--warmup", "1"]].concat());
         assert!(ok, "{err}");
-        let lines: Vec<(&str, f64)> = out
-            .lines()
-            .map(|l| {
-                let (k, v) = l.split_once(": ").unwrap_or_else(|| panic!("not key: value: {l}"));
-                (k, v.parse::<f64>().unwrap())
-            })
-            .collect();
+        let lines = key_values(&out);
         assert_eq!(
             lines.iter().map(|(k, _)| *k).collect::<Vec<_>>(),
             ["update_ms_median", "act_ms_median"]
