@@ -81,18 +81,14 @@ fn torch_python() -> Result<PathBuf, String> {
         return Ok(python);
     }
     eprintln!("installing PyTorch from PyPI into {} (a large download, done once)", venv.display());
+    // The installers' chatter goes to stderr: stdout carries only the figures.
     if !python.exists() {
-        crate::run(Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
+        let mut venv_cmd = Command::new("python3");
+        crate::run(venv_cmd.arg("-m").arg("venv").arg(&venv).stdout(std::io::stderr()))?;
     }
-    crate::run(Command::new(&python).args([
-        "-m",
-        "pip",
-        "install",
-        "--progress-bar",
-        "off",
-        "torch",
-        "numpy",
-    ]))?;
+    let mut pip = Command::new(&python);
+    pip.args(["-m", "pip", "install", "--progress-bar", "off", "torch", "numpy"]);
+    crate::run(pip.stdout(std::io::stderr()))?;
     if ready(&python) {
         Ok(python)
     } else {
