@@ -109,7 +109,7 @@ pub fn bench_vs_torch(args: &[String]) -> Result<(), String> {
     let opts = Options::parse(args)?;
     let python = torch_python()?;
     let dtqn = crate::dtqn_binary().ok_or("building dtqn failed")?;
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/pytorch/bench_update.py");
+    let script = crate::repo_root().join("bench/pytorch/bench_update.py");
     let reps = opts.reps.to_string();
     for model in &opts.models {
         let mut burn = Command::new(&dtqn);

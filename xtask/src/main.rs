@@ -25,6 +25,15 @@ fn cargo(args: &[&str]) -> bool {
         .is_ok_and(|s| s.success())
 }
 
+/// The repository root, from the run-time `CARGO_MANIFEST_DIR` that `cargo run` sets (a binary
+/// reused from another checkout sharing the target directory would carry that checkout's path).
+fn repo_root() -> std::path::PathBuf {
+    let xtask = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    xtask.join("..")
+}
+
 fn dtqn_binary() -> Option<std::path::PathBuf> {
     dtqn_binary_with(&[])
 }
@@ -37,7 +46,7 @@ fn dtqn_binary_with(extra: &[&str]) -> Option<std::path::PathBuf> {
         return None;
     }
     let target = std::env::var("CARGO_TARGET_DIR")
-        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../target").to_string());
+        .unwrap_or_else(|_| repo_root().join("target").to_string_lossy().into_owned());
     Some(std::path::Path::new(&target).join("release").join("dtqn"))
 }
 
@@ -132,7 +141,7 @@ fn gpu_check(args: &[String]) -> Result<(), String> {
         }
     }
     let bin = dtqn_binary_with(&["--features", "wgpu"]).ok_or("building dtqn with wgpu failed")?;
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = repo_root();
     let mut cases = vec![root.join("crates/dtqn-train/tests/data/golden")];
     let shared = root.join("../shared/golden-networks");
     if shared.join("INDEX.json").exists() {

@@ -1,10 +1,12 @@
 //! Replays the recorded episodes of the original Python environments.
 
+mod common;
+
 use dtqn_envs::conformance::replay_jsonl;
 use std::io::Read;
 
 fn gz(name: &str) -> String {
-    let path = format!("{}/tests/data/{name}.jsonl.gz", env!("CARGO_MANIFEST_DIR"));
+    let path = common::manifest_dir().join(format!("tests/data/{name}.jsonl.gz"));
     let mut text = String::new();
     flate2::read::GzDecoder::new(std::fs::File::open(&path).unwrap())
         .read_to_string(&mut text)
@@ -17,7 +19,7 @@ fn check(name: &str, expected_episodes: usize) {
     assert_eq!(report.episodes, expected_episodes);
     assert_eq!(report.failed(), 0, "{name}: {:?}", report.first_failure);
     // When the full shared data is beside the checkout, replay it too.
-    let shared = format!("{}/../../../shared/conformance/{name}.jsonl", env!("CARGO_MANIFEST_DIR"));
+    let shared = common::manifest_dir().join(format!("../../../shared/conformance/{name}.jsonl"));
     if let Ok(text) = std::fs::read_to_string(shared) {
         let r = replay_jsonl(&text).unwrap();
         assert_eq!(r.failed(), 0, "{name} (shared): {:?}", r.first_failure);

@@ -4,6 +4,8 @@
 //! expected count < 5 pooled into one; p-values are judged with a Bonferroni correction over
 //! the tests of a file. Our samples come from fixed seeds, so the tests are deterministic.
 
+mod common;
+
 use dtqn_envs::Environment;
 use dtqn_envs::car_flag::CarFlag;
 use dtqn_envs::gridverse::{Gridverse, cell};
@@ -18,7 +20,7 @@ use std::sync::Arc;
 const ALPHA: f64 = 0.01;
 
 fn stats(name: &str) -> Value {
-    let path = format!("{}/tests/data/stats/{name}.json", env!("CARGO_MANIFEST_DIR"));
+    let path = common::manifest_dir().join(format!("tests/data/stats/{name}.json"));
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 

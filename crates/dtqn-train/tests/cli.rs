@@ -1,5 +1,7 @@
 //! Bad input gives one clear error line and a non-zero exit, never a panic.
 
+mod common;
+
 use std::process::Command;
 
 fn dtqn(args: &[&str]) -> (bool, String, String) {
@@ -109,8 +111,8 @@ fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
 
 #[test]
 fn conformance_replays_the_recorded_episodes() {
-    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../dtqn-envs/tests/data");
-    let mut files: Vec<String> = std::fs::read_dir(data)
+    let data = common::manifest_dir().join("../dtqn-envs/tests/data");
+    let mut files: Vec<String> = std::fs::read_dir(&data)
         .unwrap()
         .map(|e| e.unwrap().path().display().to_string())
         .filter(|p| p.ends_with(".jsonl.gz"))
@@ -118,8 +120,8 @@ fn conformance_replays_the_recorded_episodes() {
     files.sort();
     assert_eq!(files.len(), 8, "one file per domain");
     // When the full shared data is beside the checkout, replay it too.
-    let shared = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/conformance");
-    if let Ok(dir) = std::fs::read_dir(shared) {
+    let shared = common::manifest_dir().join("../../../shared/conformance");
+    if let Ok(dir) = std::fs::read_dir(&shared) {
         files.extend(
             dir.map(|e| e.unwrap().path().display().to_string()).filter(|p| p.ends_with(".jsonl")),
         );
@@ -135,17 +137,16 @@ fn conformance_replays_the_recorded_episodes() {
     // A tampered file fails, names the difference and exits non-zero.
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.jsonl");
-    let text =
-        std::fs::read_to_string(format!("{shared}/heavenhell_3.jsonl")).unwrap_or_else(|_| {
-            use std::io::Read;
-            let mut t = String::new();
-            flate2::read::GzDecoder::new(
-                std::fs::File::open(format!("{data}/heavenhell_3.jsonl.gz")).unwrap(),
-            )
-            .read_to_string(&mut t)
-            .unwrap();
-            t
-        });
+    let text = std::fs::read_to_string(shared.join("heavenhell_3.jsonl")).unwrap_or_else(|_| {
+        use std::io::Read;
+        let mut t = String::new();
+        flate2::read::GzDecoder::new(
+            std::fs::File::open(data.join("heavenhell_3.jsonl.gz")).unwrap(),
+        )
+        .read_to_string(&mut t)
+        .unwrap();
+        t
+    });
     std::fs::write(&bad, text.lines().next().unwrap().replacen("\"r\":0.0", "\"r\":2.0", 1))
         .unwrap();
     let (ok, out, _) = dtqn(&["conformance", bad.to_str().unwrap()]);

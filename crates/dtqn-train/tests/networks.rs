@@ -1,7 +1,9 @@
 //! Parity with the reference networks, parameter counts, and importing a reference policy.
 
+mod common;
+
 use burn::tensor::Device;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
 fn dtqn(args: &[&str]) -> (bool, String, String) {
@@ -14,11 +16,11 @@ fn dtqn(args: &[&str]) -> (bool, String, String) {
 }
 
 fn carried() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden")
+    common::manifest_dir().join("tests/data/golden")
 }
 
 fn shared() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/golden-networks");
+    let p = common::manifest_dir().join("../../../shared/golden-networks");
     p.join("INDEX.json").exists().then_some(p)
 }
 

@@ -13,7 +13,7 @@ use std::path::Path;
 
 #[test]
 fn carried_parity_cases_pass_on_wgpu() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden");
+    let dir = common::manifest_dir().join("tests/data/golden");
     let cases = dtqn_train::parity::expand_cases(&[dir]).unwrap();
     assert!(cases.len() >= 15);
     let device = DeviceChoice::Wgpu.device().unwrap();
