@@ -120,19 +120,19 @@ pub fn bench_vs_torch(args: &[String]) -> Result<(), String> {
         let (mut b_upd, mut t_upd, mut b_act, mut t_act) = (vec![], vec![], vec![], vec![]);
         for round in 0..opts.rounds {
             // Alternate which side goes first, so drift in the machine's load hits both.
-            let order: [&mut Command; 2] =
-                if round % 2 == 0 { [&mut burn, &mut torch] } else { [&mut torch, &mut burn] };
-            let mut outs = Vec::new();
-            for cmd in order {
-                outs.push(capture(cmd)?);
-            }
-            let (b, t) = if round % 2 == 0 { (&outs[0], &outs[1]) } else { (&outs[1], &outs[0]) };
+            let (b, t) = if round % 2 == 0 {
+                let b = capture(&mut burn)?;
+                (b, capture(&mut torch)?)
+            } else {
+                let t = capture(&mut torch)?;
+                (capture(&mut burn)?, t)
+            };
             let get = |o: &str, k: &str| value_of(o, k).ok_or_else(|| format!("no `{k}` in:\n{o}"));
-            b_upd.push(get(b, "update_ms_median")?);
-            t_upd.push(get(t, "update_ms_median")?);
+            b_upd.push(get(&b, "update_ms_median")?);
+            t_upd.push(get(&t, "update_ms_median")?);
             if model == "dtqn" {
-                b_act.push(get(b, "act_ms_median")?);
-                t_act.push(get(t, "act_ms_median")?);
+                b_act.push(get(&b, "act_ms_median")?);
+                t_act.push(get(&t, "act_ms_median")?);
             }
             eprintln!(
                 "{model} round {}/{}: burn {:.1} ms, torch {:.1} ms",

@@ -810,7 +810,7 @@ impl<N: QNetwork> Loop<N> {
 
     fn bench_update(&mut self, reps: usize, warmup: usize) -> anyhow::Result<UpdateBenchReport> {
         let k = self.cfg.train.context_len;
-        let spec = run_input_spec(&self.cfg)?;
+        let spec = input_spec(self.env.as_ref(), k);
         let batch = TdBatch::synthetic(&spec, self.cfg.train.batch_size, 0, &self.device);
         let mut update = Vec::with_capacity(reps);
         for i in 0..warmup + reps {
