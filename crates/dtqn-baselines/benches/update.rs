@@ -44,6 +44,7 @@ fn time_update<C: QNetworkConfig>(c: &mut Criterion, name: &str, cfg: C) {
         max_grad_norm: Some(1.0),
         loss_positions: LossPositions::All,
         mask_padding: false,
+        fused: true,
     };
     let mut g = c.benchmark_group(name);
     g.sample_size(20).measurement_time(Duration::from_secs(8)).warm_up_time(Duration::from_secs(2));

@@ -45,6 +45,7 @@ fn bench(c: &mut Criterion) {
         max_grad_norm: Some(1.0),
         loss_positions: LossPositions::All,
         mask_padding: false,
+        fused: true,
     };
     let mut g = c.benchmark_group("dtqn_gridverse");
     g.sample_size(20).measurement_time(Duration::from_secs(8)).warm_up_time(Duration::from_secs(2));

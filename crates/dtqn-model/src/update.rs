@@ -31,6 +31,9 @@ pub struct UpdateConfig {
     pub loss_positions: LossPositions,
     /// Train only on real (non-padded) positions; the reference includes padding with target 0.
     pub mask_padding: bool,
+    /// Let networks that have one use their fused CPU gradient path on burn-flex
+    /// ([`crate::fused`]); `false` always uses burn's autodiff.
+    pub fused: bool,
 }
 
 /// One batch of windows as tensors (all on the plain, non-autodiff device).
@@ -244,10 +247,8 @@ fn gather_actions(q: Tensor<3>, actions: Tensor<2, Int>) -> Tensor<2> {
     q.gather(2, actions.unsqueeze_dim(2)).squeeze_dim(2)
 }
 
-/// One training update of `policy` (on an autodiff device) against `target`.
-///
-/// The target side (both no-grad forwards on `next_obs`) runs on the plain device; the loss is
-/// the mean over the selected positions of `(Q(o, a) − y)²`.
+/// One training update of `policy` (on an autodiff device) against `target`: the gradients of
+/// [`td_gradients`], then one optimizer step.
 pub fn td_update<N: QNetwork>(
     policy: N,
     target: &N,
@@ -255,6 +256,26 @@ pub fn td_update<N: QNetwork>(
     batch: &TdBatch,
     config: &UpdateConfig,
 ) -> (N, UpdateStats) {
+    let (grads, stats) = td_gradients(&policy, target, batch, config);
+    (optimizer.step(config.lr, policy, grads), stats)
+}
+
+/// The clipped gradients of the TD loss of `policy` (on an autodiff device) against `target`,
+/// and the update's statistics.
+///
+/// The target side (both no-grad forwards on `next_obs`) runs on the plain device; the loss is
+/// the mean over the selected positions of `(Q(o, a) − y)²`. Networks with a fused CPU path
+/// ([`QNetwork::fused_td_gradients`]) compute the same gradients without autodiff when
+/// `config.fused` is set.
+pub fn td_gradients<N: QNetwork>(
+    policy: &N,
+    target: &N,
+    batch: &TdBatch,
+    config: &UpdateConfig,
+) -> (GradientsParams, UpdateStats) {
+    if let Some(fused) = policy.fused_td_gradients(target, batch, config) {
+        return (fused.grads, fused.stats);
+    }
     let [_, k] = batch.rewards.dims();
     let plain_policy = policy.valid();
     // The next windows pair o_{t+1} with a_t: the unshifted actions are their previous actions.
@@ -307,9 +328,8 @@ pub fn td_update<N: QNetwork>(
         ],
         0,
     );
-    let mut grads = GradientsParams::from_grads(loss.backward(), &policy);
-    let grad_norm = clip_global_norm(&mut grads, &policy, config.max_grad_norm);
-    let policy = optimizer.step(config.lr, policy, grads);
+    let mut grads = GradientsParams::from_grads(loss.backward(), policy);
+    let grad_norm = clip_global_norm(&mut grads, policy, config.max_grad_norm);
     let s: Vec<f32> = stats_t.into_data().try_to_vec::<f32>().expect("f32 stats");
     let stats = UpdateStats {
         td_error: f64::from(s[0]),
@@ -321,5 +341,5 @@ pub fn td_update<N: QNetwork>(
         target_mean: f64::from(s[5]),
         target_min: f64::from(s[6]),
     };
-    (policy, stats)
+    (grads, stats)
 }

@@ -90,6 +90,10 @@ pub struct TrainConfig {
     pub intermediate_q: bool,
     /// Exclude padded positions from the loss (the reference includes them with target 0).
     pub mask_padding: bool,
+    /// On burn-flex, compute the loss gradients with the network's fused CPU passes where it
+    /// has them (DTQN with residual combine and no dropout): the same math as autodiff, faster.
+    /// `false` always uses burn's autodiff.
+    pub fused_cpu_update: bool,
 }
 
 impl Default for TrainConfig {
@@ -106,6 +110,7 @@ impl Default for TrainConfig {
             target_update_period: 10_000,
             intermediate_q: true,
             mask_padding: false,
+            fused_cpu_update: true,
         }
     }
 }

@@ -426,6 +426,7 @@ impl<N: QNetwork> Loop<N> {
                 LossPositions::Last
             },
             mask_padding: cfg.train.mask_padding,
+            fused: cfg.train.fused_cpu_update,
         };
         let seed = cfg.seed;
         Ok(Loop {

@@ -1,0 +1,402 @@
+//! DTQN's forward and backward passes written out by hand on host buffers.
+
+use super::host::{EmbeddingCache, GradList, HostEmbedding, HostLinear, HostParam, LinearGrad};
+use super::kernels::{
+    Buf, MatRef, NormCache, add_relu, causal_softmax_t, causal_softmax_t_backward, layer_norm,
+    layer_norm_backward, matmul, padded, relu_mask, relu_masked,
+};
+use crate::dtqn::Dtqn;
+use crate::position::PositionKind;
+use crate::transformer::LayerOrder;
+use burn::nn::LayerNorm;
+
+/// burn's default LayerNorm ε, which every DTQN LayerNorm uses.
+const LN_EPS: f32 = 1e-5;
+
+struct HostNorm {
+    gamma: HostParam,
+    beta: Option<HostParam>,
+}
+
+impl HostNorm {
+    fn new(n: &LayerNorm) -> Self {
+        Self { gamma: HostParam::new(&n.gamma), beta: n.beta.as_ref().map(HostParam::new) }
+    }
+
+    fn forward(&self, x: &[f32]) -> (Buf, NormCache) {
+        self.forward_res(x, None)
+    }
+
+    /// LN(x + relu(res)).
+    fn forward_res(&self, x: &[f32], res: Option<&[f32]>) -> (Buf, NormCache) {
+        let beta = self.beta.as_ref().map(|b| b.value.as_slice());
+        layer_norm(x, res, &self.gamma.value, beta, LN_EPS)
+    }
+
+    /// `dx` as a new buffer.
+    fn backward(&self, dy: &[f32], c: &NormCache, g: &mut NormGrad) -> Buf {
+        let mut dx = Buf::scratch(dy.len());
+        self.backward_into(dy, c, g, &mut dx, false);
+        dx
+    }
+
+    /// `dx` written into (or, with `accumulate`, added to) `dx`.
+    fn backward_into(
+        &self,
+        dy: &[f32],
+        c: &NormCache,
+        g: &mut NormGrad,
+        dx: &mut [f32],
+        accumulate: bool,
+    ) {
+        let gamma = &self.gamma.value;
+        layer_norm_backward(dy, c, gamma, &mut g.gamma, g.beta.as_deref_mut(), dx, accumulate);
+    }
+
+    fn grad(&self) -> NormGrad {
+        NormGrad {
+            gamma: vec![0.0; self.gamma.value.len()],
+            beta: self.beta.as_ref().map(|b| vec![0.0; b.value.len()]),
+        }
+    }
+}
+
+struct NormGrad {
+    gamma: Vec<f32>,
+    beta: Option<Vec<f32>>,
+}
+
+impl NormGrad {
+    fn push(self, w: &HostNorm, list: &mut GradList) {
+        list.push(&w.gamma, self.gamma);
+        if let (Some(p), Some(g)) = (&w.beta, self.beta) {
+            list.push(p, g);
+        }
+    }
+}
+
+struct HostLayer {
+    in_proj: HostLinear,
+    out_proj: HostLinear,
+    norm1: HostNorm,
+    norm2: HostNorm,
+    ffn1: HostLinear,
+    ffn2: HostLinear,
+}
+
+struct LayerGrad {
+    in_proj: LinearGrad,
+    out_proj: LinearGrad,
+    norm1: NormGrad,
+    norm2: NormGrad,
+    ffn1: LinearGrad,
+    ffn2: LinearGrad,
+}
+
+/// A DTQN's parameters copied to the host, in burn's layouts.
+pub(crate) struct HostDtqn {
+    embedding: HostEmbedding,
+    /// The position table and whether it is trained.
+    position: Option<(HostParam, bool)>,
+    layers: Vec<HostLayer>,
+    norm: HostNorm,
+    head1: HostLinear,
+    head2: HostLinear,
+    heads: usize,
+    order: LayerOrder,
+    d: usize,
+    n_actions: usize,
+}
+
+/// The activations one cached forward keeps for its backward.
+struct LayerCache {
+    /// The block input.
+    x: Buf,
+    /// The input of the q/k/v projection (LN1 output for the identity-map order, else `x`).
+    n1: Option<Buf>,
+    ln1: NormCache,
+    qkv: Buf,
+    /// Attention probabilities, each `L × L` block transposed (`[B, heads, key, query]`), rows
+    /// [`padded`]`(L)` apart.
+    p: Buf,
+    ctx: Buf,
+    ao: Buf,
+    /// The FFN input (LN1 output for post-norm, LN2 output for identity-map).
+    ffn_in: Buf,
+    ln2: NormCache,
+    h1: Buf,
+    f: Buf,
+}
+
+pub(crate) struct Cache {
+    embedding: EmbeddingCache,
+    layers: Vec<LayerCache>,
+    ln_f: NormCache,
+    z: Buf,
+    g: Buf,
+}
+
+impl HostDtqn {
+    /// The host copy of `net`, or `None` when it uses something the fused passes do not
+    /// implement (GRU gates, dropout).
+    pub(crate) fn new(net: &Dtqn) -> Option<Self> {
+        if net.dropout.prob != 0.0
+            || net.layers.iter().any(|l| l.dropout.prob != 0.0)
+            || net.gates.iter().any(|g| g.attention.gru.is_some() || g.ffn.gru.is_some())
+        {
+            return None;
+        }
+        let embedding = HostEmbedding::new(&net.embedding);
+        let position = net
+            .position
+            .table
+            .as_ref()
+            .map(|t| (HostParam::new(t), net.position.kind == PositionKind::Learned));
+        let layers: Vec<HostLayer> = net
+            .layers
+            .iter()
+            .map(|l| HostLayer {
+                in_proj: HostLinear::new(&l.attention.in_proj),
+                out_proj: HostLinear::new(&l.attention.out_proj),
+                norm1: HostNorm::new(&l.norm1),
+                norm2: HostNorm::new(&l.norm2),
+                ffn1: HostLinear::new(&l.ffn1),
+                ffn2: HostLinear::new(&l.ffn2),
+            })
+            .collect();
+        let order = net.layers.first().map_or(LayerOrder::PostNorm, |l| l.order);
+        if net.layers.iter().any(|l| l.order != order) {
+            return None;
+        }
+        Some(Self {
+            embedding,
+            position,
+            heads: net.layers.first().map_or(1, |l| l.attention.n_heads),
+            order,
+            d: net.head1.weight.dims()[0],
+            n_actions: net.n_actions,
+            layers,
+            norm: HostNorm::new(&net.norm),
+            head1: HostLinear::new(&net.head1),
+            head2: HostLinear::new(&net.head2),
+        })
+    }
+
+    /// Q-values `[B·L, n_actions]` for windows `obs` (`[B, L, obs_dim]` row-major), and the
+    /// activations for [`HostDtqn::backward`].
+    pub(crate) fn forward(&self, obs: &[f32], b: usize, l: usize) -> (Buf, Cache) {
+        let n = b * l;
+        let (mut x, embedding) = self.embedding.forward(obs, n);
+        let d = self.d;
+        if let Some((table, _)) = &self.position {
+            for row in 0..n {
+                let t = row % l;
+                for (v, p) in x[row * d..(row + 1) * d].iter_mut().zip(&table.value[t * d..]) {
+                    *v += p;
+                }
+            }
+        }
+        let mut layers = Vec::with_capacity(self.layers.len());
+        for layer in &self.layers {
+            let (y, c) = self.layer_forward(layer, x, b, l);
+            layers.push(c);
+            x = y;
+        }
+        let (z, ln_f) = self.norm.forward(&x);
+        let g = self.head1.forward_act(&z, true);
+        let q = self.head2.forward(&g);
+        debug_assert_eq!(q.len(), n * self.n_actions);
+        (q, Cache { embedding, layers, ln_f, z, g })
+    }
+
+    fn layer_forward(&self, w: &HostLayer, x: Buf, b: usize, l: usize) -> (Buf, LayerCache) {
+        match self.order {
+            LayerOrder::PostNorm => {
+                let qkv = w.in_proj.forward(&x);
+                let (p, ctx) = self.attention(&qkv, b, l);
+                let ao = w.out_proj.forward(&ctx);
+                let (x1, ln1) = w.norm1.forward_res(&x, Some(&ao));
+                let h1 = w.ffn1.forward_act(&x1, true);
+                let f = w.ffn2.forward(&h1);
+                let (x2, ln2) = w.norm2.forward_res(&x1, Some(&f));
+                (x2, LayerCache { x, n1: None, ln1, qkv, p, ctx, ao, ffn_in: x1, ln2, h1, f })
+            }
+            LayerOrder::IdentityMap => {
+                let (n1, ln1) = w.norm1.forward(&x);
+                let qkv = w.in_proj.forward(&n1);
+                let (p, ctx) = self.attention(&qkv, b, l);
+                let ao = w.out_proj.forward(&ctx);
+                let x1 = add_relu(&x, &ao);
+                let (n2, ln2) = w.norm2.forward(&x1);
+                let h1 = w.ffn1.forward_act(&n2, true);
+                let f = w.ffn2.forward(&h1);
+                let x2 = add_relu(&x1, &f);
+                (x2, LayerCache { x, n1: Some(n1), ln1, qkv, p, ctx, ao, ffn_in: n2, ln2, h1, f })
+            }
+        }
+    }
+
+    /// Causal multi-head attention on packed `qkv` (`[B·L, 3d]`, q then k then v): the
+    /// probabilities `[B, H, L, L]` and the context `[B·L, d]`.
+    fn attention(&self, qkv: &[f32], b: usize, l: usize) -> (Buf, Buf) {
+        let (d, h) = (self.d, self.heads);
+        let dh = d / h;
+        let scale = 1.0 / (dh as f32).sqrt();
+        let lp = padded(l);
+        let mut p = Buf::scratch(b * h * l * lp);
+        let mut ctx = Buf::scratch(b * l * d);
+        let qkv_m = MatRef::rows(qkv, 3 * d);
+        for bi in 0..b {
+            for hi in 0..h {
+                let base = bi * l * 3 * d + hi * dh;
+                let po = (bi * h + hi) * l * lp;
+                let q = qkv_m.at(base);
+                let k = qkv_m.at(base + d);
+                let v = qkv_m.at(base + 2 * d);
+                // Pᵀ = softmax(K·Qᵀ) column-wise; ctx = P·V.
+                matmul(&mut p, po, lp, false, (l, l, dh), k, q.t(), 1.0);
+                causal_softmax_t(&mut p[po..po + l * lp], l, scale);
+                let pm = MatRef::rows(&p, lp).at(po).t();
+                matmul(&mut ctx, bi * l * d + hi * dh, d, false, (l, dh, l), pm, v, 1.0);
+            }
+        }
+        (p, ctx)
+    }
+
+    /// `dqkv` from `dctx` through the attention of [`HostDtqn::attention`].
+    fn attention_backward(&self, qkv: &[f32], p: &[f32], dctx: &[f32], b: usize, l: usize) -> Buf {
+        let (d, h) = (self.d, self.heads);
+        let dh = d / h;
+        let scale = 1.0 / (dh as f32).sqrt();
+        let mut dqkv = Buf::scratch(b * l * 3 * d);
+        let lp = padded(l);
+        let mut ds = Buf::scratch(l * lp);
+        let qkv_m = MatRef::rows(qkv, 3 * d);
+        let dctx_m = MatRef::rows(dctx, d);
+        for bi in 0..b {
+            for hi in 0..h {
+                let base = bi * l * 3 * d + hi * dh;
+                let po = (bi * h + hi) * l * lp;
+                let (q, k, v) = (qkv_m.at(base), qkv_m.at(base + d), qkv_m.at(base + 2 * d));
+                let dc = dctx_m.at(bi * l * d + hi * dh);
+                let pt = MatRef::rows(p, lp).at(po);
+                // With Pᵀ stored: dV = Pᵀ·dC, dPᵀ = V·dCᵀ, dSᵀ = softmax'(dPᵀ),
+                // dQ = (dSᵀ)ᵀ·K·s, dK = dSᵀ·Q·s.
+                matmul(&mut dqkv, base + 2 * d, 3 * d, false, (l, dh, l), pt, dc, 1.0);
+                matmul(&mut ds, 0, lp, false, (l, l, dh), v, dc.t(), 1.0);
+                causal_softmax_t_backward(&mut ds, &p[po..po + l * lp], l);
+                let dst = MatRef::rows(&ds, lp);
+                matmul(&mut dqkv, base, 3 * d, false, (l, dh, l), dst.t(), k, scale);
+                matmul(&mut dqkv, base + d, 3 * d, false, (l, dh, l), dst, q, scale);
+            }
+        }
+        dqkv
+    }
+
+    /// Parameter gradients for `dq` (`[b·L, n_actions]`, the loss gradient of the Q-values of
+    /// the first `b` windows of the cached forward; later windows do not enter the loss).
+    pub(crate) fn backward(&self, cache: &Cache, dq: &[f32], b: usize, l: usize) -> GradList {
+        let d = self.d;
+        let n = b * l;
+        let mut list = GradList::default();
+        let mut head2 = self.head2.grad();
+        let mut dg = Buf::scratch(n * d);
+        self.head2.backward(&cache.g, dq, &mut head2, Some((&mut dg, false)));
+        self.head2.push(head2, &mut list);
+        relu_mask(&mut dg, &cache.g);
+        let mut head1 = self.head1.grad();
+        let mut dz = Buf::scratch(n * d);
+        self.head1.backward(&cache.z, &dg, &mut head1, Some((&mut dz, false)));
+        self.head1.push(head1, &mut list);
+        let mut norm = self.norm.grad();
+        let mut dx = self.norm.backward(&dz, &cache.ln_f, &mut norm);
+        norm.push(&self.norm, &mut list);
+        for (w, c) in self.layers.iter().zip(&cache.layers).rev() {
+            let mut g = LayerGrad {
+                in_proj: w.in_proj.grad(),
+                out_proj: w.out_proj.grad(),
+                norm1: w.norm1.grad(),
+                norm2: w.norm2.grad(),
+                ffn1: w.ffn1.grad(),
+                ffn2: w.ffn2.grad(),
+            };
+            dx = self.layer_backward(w, c, dx, &mut g, b, l);
+            w.in_proj.push(g.in_proj, &mut list);
+            w.out_proj.push(g.out_proj, &mut list);
+            g.norm1.push(&w.norm1, &mut list);
+            g.norm2.push(&w.norm2, &mut list);
+            w.ffn1.push(g.ffn1, &mut list);
+            w.ffn2.push(g.ffn2, &mut list);
+        }
+        if let Some((table, true)) = &self.position {
+            let mut g = vec![0.0; table.value.len()];
+            for row in 0..n {
+                let t = row % l;
+                let src = &dx[row * d..(row + 1) * d];
+                for (g, v) in g[t * d..(t + 1) * d].iter_mut().zip(src) {
+                    *g += v;
+                }
+            }
+            list.push(table, g);
+        }
+        self.embedding.backward(&cache.embedding, &dx, n, &mut list);
+        list
+    }
+
+    fn layer_backward(
+        &self,
+        w: &HostLayer,
+        c: &LayerCache,
+        dy: Buf,
+        g: &mut LayerGrad,
+        b: usize,
+        l: usize,
+    ) -> Buf {
+        match self.order {
+            LayerOrder::PostNorm => {
+                // x2 = LN2(x1 + relu(f)), f = ffn2(relu(ffn1(x1))), x1 = LN1(x + relu(ao)).
+                let du2 = w.norm2.backward(&dy, &c.ln2, &mut g.norm2);
+                let df = relu_masked(&du2, &c.f);
+                let mut dh1 = Buf::scratch(df.len() * 4);
+                w.ffn2.backward(&c.h1, &df, &mut g.ffn2, Some((&mut dh1, false)));
+                relu_mask(&mut dh1, &c.h1);
+                let mut dx1 = du2;
+                w.ffn1.backward(&c.ffn_in, &dh1, &mut g.ffn1, Some((&mut dx1, true)));
+                let du1 = w.norm1.backward(&dx1, &c.ln1, &mut g.norm1);
+                let dao = relu_masked(&du1, &c.ao);
+                let mut dctx = Buf::scratch(dao.len());
+                w.out_proj.backward(&c.ctx, &dao, &mut g.out_proj, Some((&mut dctx, false)));
+                let dqkv = self.attention_backward(&c.qkv, &c.p, &dctx, b, l);
+                let mut dx = du1;
+                w.in_proj.backward(&c.x, &dqkv, &mut g.in_proj, Some((&mut dx, true)));
+                dx
+            }
+            LayerOrder::IdentityMap => {
+                // x2 = x1 + relu(f(LN2(x1))), x1 = x + relu(ao(LN1(x))).
+                let df = relu_masked(&dy, &c.f);
+                let mut dh1 = Buf::scratch(df.len() * 4);
+                w.ffn2.backward(&c.h1, &df, &mut g.ffn2, Some((&mut dh1, false)));
+                relu_mask(&mut dh1, &c.h1);
+                let mut dn2 = Buf::scratch(dy.len());
+                w.ffn1.backward(&c.ffn_in, &dh1, &mut g.ffn1, Some((&mut dn2, false)));
+                let mut dx1 = dy;
+                w.norm2.backward_into(&dn2, &c.ln2, &mut g.norm2, &mut dx1, true);
+                let dao = relu_masked(&dx1, &c.ao);
+                let mut dctx = Buf::scratch(dao.len());
+                w.out_proj.backward(&c.ctx, &dao, &mut g.out_proj, Some((&mut dctx, false)));
+                let dqkv = self.attention_backward(&c.qkv, &c.p, &dctx, b, l);
+                let mut dn1 = Buf::scratch(dx1.len());
+                let n1 = c.n1.as_ref().expect("identity-map cache");
+                w.in_proj.backward(n1, &dqkv, &mut g.in_proj, Some((&mut dn1, false)));
+                let mut dx = dx1;
+                w.norm1.backward_into(&dn1, &c.ln1, &mut g.norm1, &mut dx, true);
+                dx
+            }
+        }
+    }
+
+    /// Number of actions.
+    pub(crate) fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+}

@@ -1,0 +1,172 @@
+//! A fused CPU implementation of the training update for burn-flex.
+//!
+//! burn's autodiff runs a DTQN update as a few hundred separate tensor operations; on one CPU
+//! core the matrix products run near the core's peak, but the elementwise passes between them
+//! (copies around the attention products, masks, softmax, LayerNorm, bias and ReLU, their
+//! backward passes and zero-filled gradient buffers) cost as much again. This module computes
+//! the same loss gradients with hand-written forward and backward passes over host buffers: the
+//! products go through the `gemm` crate that burn-flex itself uses, the elementwise work is
+//! fused into single loops, and the attention reads q, k and v in place. The resulting
+//! gradients go back into burn as [`GradientsParams`], so burn's optimizer, the checkpoints and
+//! every other device are untouched. The math is the autodiff path's; tests compare the two.
+
+pub mod host;
+pub mod kernels;
+
+pub(crate) mod dtqn;
+
+use crate::update::{LossPositions, TdBatch, UpdateConfig, UpdateStats};
+use burn::optim::GradientsParams;
+use burn::tensor::{Device, Tensor};
+
+/// Gradients computed outside burn's autodiff, already clipped, with the update's statistics.
+pub struct FusedGradients {
+    /// The (clipped) gradients, keyed by the policy's parameter ids, on the plain device.
+    pub grads: GradientsParams,
+    /// Loss, norm before clipping, Q and target statistics.
+    pub stats: UpdateStats,
+}
+
+/// Whether `device` is burn-flex (with or without autodiff), where the fused paths run.
+pub fn is_flex(device: &Device) -> bool {
+    device.clone().inner() == Device::flex()
+}
+
+/// The batch on the host.
+pub(crate) struct HostBatch {
+    pub(crate) b: usize,
+    pub(crate) l: usize,
+    pub(crate) obs: Vec<f32>,
+    pub(crate) next_obs: Vec<f32>,
+    pub(crate) actions: Vec<usize>,
+    pub(crate) rewards: Vec<f32>,
+    pub(crate) dones: Vec<f32>,
+    pub(crate) valid: Vec<f32>,
+}
+
+fn floats<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
+    t.to_data().try_into_vec::<f32>().expect("f32 tensor")
+}
+
+impl HostBatch {
+    pub(crate) fn new(batch: &TdBatch) -> Self {
+        let [b, l] = batch.rewards.dims();
+        let actions = batch.actions.to_data().iter::<i64>().map(|a| a as usize).collect();
+        Self {
+            b,
+            l,
+            obs: floats(&batch.obs),
+            next_obs: floats(&batch.next_obs),
+            actions,
+            rewards: floats(&batch.rewards),
+            dones: floats(&batch.dones),
+            valid: floats(&batch.valid),
+        }
+    }
+}
+
+/// The TD loss and its gradient with respect to the Q-values, from the three forwards' outputs
+/// (`[B·L, A]` each): double-DQN targets, the selected positions, the mean squared error.
+/// Returns `dQ` and the statistics (grad norm left at 0).
+pub(crate) fn td_loss(
+    q: &[f32],
+    q_next_policy: &[f32],
+    q_next_target: &[f32],
+    batch: &HostBatch,
+    n_actions: usize,
+    config: &UpdateConfig,
+) -> (Vec<f32>, UpdateStats) {
+    let (b, l) = (batch.b, batch.l);
+    let n = b * l;
+    let mut dq = vec![0.0; n * n_actions];
+    let selected = |row: usize| config.loss_positions == LossPositions::All || row % l == l - 1;
+    let weight = |row: usize| if config.mask_padding { batch.valid[row] } else { 1.0 };
+    let mut count = 0.0f32;
+    let mut sq = 0.0f32;
+    let (mut q_stats, mut y_stats) = (Stats::default(), Stats::default());
+    let mut diffs = Vec::with_capacity(n);
+    for row in (0..n).filter(|&r| selected(r)) {
+        let next = &q_next_policy[row * n_actions..(row + 1) * n_actions];
+        let best =
+            next.iter().enumerate().fold(0, |best, (a, &v)| if v > next[best] { a } else { best });
+        let value = q_next_target[row * n_actions + best];
+        let y = batch.rewards[row] + (1.0 - batch.dones[row]) * (value * config.gamma);
+        let a = batch.actions[row];
+        assert!(a < n_actions, "action {a} out of range for {n_actions} actions");
+        let qa = q[row * n_actions + a];
+        q_stats.push(qa);
+        y_stats.push(y);
+        let w = weight(row);
+        count += w;
+        sq += w * (qa - y) * (qa - y);
+        diffs.push((row, a, w * (qa - y)));
+    }
+    let denom = if config.mask_padding { count.max(1.0) } else { count };
+    for (row, a, wd) in diffs {
+        dq[row * n_actions + a] = 2.0 * wd / denom;
+    }
+    let stats = UpdateStats {
+        td_error: f64::from(sq / denom),
+        grad_norm: 0.0,
+        q_max: q_stats.max,
+        q_mean: q_stats.mean(),
+        q_min: q_stats.min,
+        target_max: y_stats.max,
+        target_mean: y_stats.mean(),
+        target_min: y_stats.min,
+    };
+    (dq, stats)
+}
+
+struct Stats {
+    max: f64,
+    min: f64,
+    sum: f64,
+    n: usize,
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        Self { max: f64::NEG_INFINITY, min: f64::INFINITY, sum: 0.0, n: 0 }
+    }
+}
+
+impl Stats {
+    fn push(&mut self, v: f32) {
+        let v = f64::from(v);
+        self.max = self.max.max(v);
+        self.min = self.min.min(v);
+        self.sum += v;
+        self.n += 1;
+    }
+
+    fn mean(&self) -> f64 {
+        self.sum / self.n.max(1) as f64
+    }
+}
+
+/// The fused update's gradients for a DTQN `policy` against `target`, when both run on
+/// burn-flex and use only what the fused passes implement (residual combine, no dropout);
+/// `None` otherwise, and the caller falls back to autodiff.
+pub fn dtqn_td_gradients(
+    policy: &crate::Dtqn,
+    target: &crate::Dtqn,
+    batch: &TdBatch,
+    config: &UpdateConfig,
+) -> Option<FusedGradients> {
+    let device = batch.obs.device();
+    if !config.fused || !is_flex(&device) {
+        return None;
+    }
+    let p = dtqn::HostDtqn::new(policy)?;
+    let t = dtqn::HostDtqn::new(target)?;
+    let hb = HostBatch::new(batch);
+    let (b, l) = (hb.b, hb.l);
+    let (q_next_policy, _) = p.forward(&hb.next_obs, b, l);
+    let (q_next_target, _) = t.forward(&hb.next_obs, b, l);
+    let (q, cache) = p.forward(&hb.obs, b, l);
+    let (dq, mut stats) = td_loss(&q, &q_next_policy, &q_next_target, &hb, p.n_actions(), config);
+    let mut grads = p.backward(&cache, &dq, b, l);
+    stats.grad_norm = grads.clip(config.max_grad_norm);
+    Some(FusedGradients { grads: grads.into_params(&device.inner()), stats })
+}
