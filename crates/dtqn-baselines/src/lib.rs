@@ -11,6 +11,7 @@
 
 pub mod attn;
 pub mod dqn;
+pub mod fused;
 pub mod head;
 pub mod lstm;
 pub mod recurrent;

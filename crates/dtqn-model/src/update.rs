@@ -118,6 +118,45 @@ impl TdBatch {
     }
 }
 
+impl TdBatch {
+    /// A batch of `b` random windows of `spec`'s shape as the replay buffer stores them: every
+    /// third window ends early and is right-padded (padding value, reward 0, done), rewards in
+    /// `[−1, 1)`, 10 % of real steps terminal. For tests that compare update implementations.
+    pub fn random_padded(spec: &InputSpec, b: usize, seed: u64, device: &Device) -> Self {
+        use rand::{Rng, SeedableRng};
+        let (k, d, a) = (spec.context_len, spec.obs_dim, spec.n_actions);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let vocab = match spec.obs_kind {
+            ObsKind::Discrete { vocab_size } => vocab_size,
+            ObsKind::Continuous => 0,
+        };
+        let feat = |rng: &mut rand_chacha::ChaCha8Rng, pad: bool| -> f32 {
+            match (vocab, pad) {
+                (0, true) => spec.pad_value,
+                (0, false) => rng.random_range(-1.0..1.0),
+                (v, true) => (v - 1) as f32,
+                (v, false) => rng.random_range(0..v - 1) as f32,
+            }
+        };
+        let (mut obs, mut next, mut rewards, mut dones, mut valid) =
+            (vec![], vec![], vec![], vec![], vec![]);
+        for w in 0..b {
+            let real = if w % 3 == 0 { rng.random_range(1..k.max(2)) } else { k };
+            for t in 0..k {
+                for _ in 0..d {
+                    obs.push(feat(&mut rng, t >= real));
+                    next.push(feat(&mut rng, t + 1 >= real));
+                }
+                rewards.push(if t < real { rng.random_range(-1.0..1.0) } else { 0.0 });
+                dones.push(if t + 1 >= real || rng.random_bool(0.1) { 1.0 } else { 0.0 });
+                valid.push(t < real);
+            }
+        }
+        let actions = (0..b * k).map(|_| rng.random_range(0..a as i64)).collect();
+        Self::from_vecs(b, k, d, obs, next, actions, rewards, dones, valid, device)
+    }
+}
+
 /// What one update measured (the reference logs these).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateStats {

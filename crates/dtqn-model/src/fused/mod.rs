@@ -15,7 +15,9 @@ pub mod kernels;
 
 pub(crate) mod dtqn;
 
-use crate::update::{LossPositions, TdBatch, UpdateConfig, UpdateStats};
+use crate::qnetwork::QNetwork;
+use crate::update::{LossPositions, TdBatch, UpdateConfig, UpdateStats, td_gradients};
+use burn::module::{ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor};
 
@@ -32,16 +34,24 @@ pub fn is_flex(device: &Device) -> bool {
     device.clone().inner() == Device::flex()
 }
 
-/// The batch on the host.
-pub(crate) struct HostBatch {
-    pub(crate) b: usize,
-    pub(crate) l: usize,
-    pub(crate) obs: Vec<f32>,
-    pub(crate) next_obs: Vec<f32>,
-    pub(crate) actions: Vec<usize>,
-    pub(crate) rewards: Vec<f32>,
-    pub(crate) dones: Vec<f32>,
-    pub(crate) valid: Vec<f32>,
+/// A [`TdBatch`] on the host.
+pub struct HostBatch {
+    /// Windows.
+    pub b: usize,
+    /// Positions per window.
+    pub l: usize,
+    /// `[B, L, D]` observations.
+    pub obs: Vec<f32>,
+    /// `[B, L, D]` next observations.
+    pub next_obs: Vec<f32>,
+    /// `[B, L]` actions.
+    pub actions: Vec<usize>,
+    /// `[B, L]` rewards.
+    pub rewards: Vec<f32>,
+    /// `[B, L]` 1 where terminal or padding.
+    pub dones: Vec<f32>,
+    /// `[B, L]` 1 for real positions.
+    pub valid: Vec<f32>,
 }
 
 fn floats<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
@@ -49,7 +59,8 @@ fn floats<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
 }
 
 impl HostBatch {
-    pub(crate) fn new(batch: &TdBatch) -> Self {
+    /// Reads `batch` back from its device.
+    pub fn new(batch: &TdBatch) -> Self {
         let [b, l] = batch.rewards.dims();
         let actions = batch.actions.to_data().iter::<i64>().map(|a| a as usize).collect();
         Self {
@@ -68,7 +79,7 @@ impl HostBatch {
 /// The TD loss and its gradient with respect to the Q-values, from the three forwards' outputs
 /// (`[B·L, A]` each): double-DQN targets, the selected positions, the mean squared error.
 /// Returns `dQ` and the statistics (grad norm left at 0).
-pub(crate) fn td_loss(
+pub fn td_loss(
     q: &[f32],
     q_next_policy: &[f32],
     q_next_target: &[f32],
@@ -169,4 +180,80 @@ pub fn dtqn_td_gradients(
     let mut grads = p.backward(&cache, &dq, b, l);
     stats.grad_norm = grads.clip(config.max_grad_norm);
     Some(FusedGradients { grads: grads.into_params(&device.inner()), stats })
+}
+
+/// How far a network's fused gradients are from burn's autodiff on one batch.
+#[derive(Clone, Debug)]
+pub struct Agreement {
+    /// Largest `|fused − autodiff|` of any gradient entry, relative to the largest magnitude of
+    /// that parameter's autodiff gradient.
+    pub worst_gradient: f64,
+    /// Largest relative difference of the loss, the gradient norm and the Q and target
+    /// statistics.
+    pub worst_statistic: f64,
+    /// Parameters compared.
+    pub compared: usize,
+}
+
+/// Compares `policy`'s fused gradients with autodiff's on `batch` (for tests); `None` when the
+/// network has no fused path for this batch.
+pub fn agreement<N: QNetwork>(
+    policy: &N,
+    target: &N,
+    batch: &TdBatch,
+    config: &UpdateConfig,
+) -> Option<Agreement> {
+    struct Ids(Vec<(ParamId, usize)>);
+    impl ModuleVisitor for Ids {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.0.push((param.id, D));
+        }
+    }
+    let fast = policy.fused_td_gradients(
+        target,
+        batch,
+        &UpdateConfig { fused: true, ..config.clone() },
+    )?;
+    let (slow, s) =
+        td_gradients(policy, target, batch, &UpdateConfig { fused: false, ..config.clone() });
+    let f = fast.stats;
+    let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(1e-2);
+    let worst_statistic = [
+        rel(s.td_error, f.td_error),
+        rel(s.grad_norm, f.grad_norm),
+        rel(s.q_max, f.q_max),
+        rel(s.q_mean, f.q_mean),
+        rel(s.q_min, f.q_min),
+        rel(s.target_max, f.target_max),
+        rel(s.target_mean, f.target_mean),
+        rel(s.target_min, f.target_min),
+    ]
+    .into_iter()
+    .fold(0.0, f64::max);
+    let values = |g: &GradientsParams, id: ParamId, rank: usize| -> Option<Vec<f32>> {
+        let data = match rank {
+            1 => g.get::<1>(id)?.into_data(),
+            2 => g.get::<2>(id)?.into_data(),
+            3 => g.get::<3>(id)?.into_data(),
+            _ => g.get::<4>(id)?.into_data(),
+        };
+        Some(data.try_to_vec::<f32>().expect("f32 gradient"))
+    };
+    let mut ids = Ids(Vec::new());
+    policy.visit(&mut ids);
+    let (mut worst_gradient, mut compared) = (0.0f64, 0);
+    for (id, rank) in ids.0 {
+        match (values(&slow, id, rank), values(&fast.grads, id, rank)) {
+            (Some(a), Some(b)) => {
+                let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+                let diff = a.iter().zip(&b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+                worst_gradient = worst_gradient.max(f64::from(diff / scale));
+                compared += 1;
+            }
+            (None, None) => {}
+            // A gradient one side has and the other lacks counts as a total mismatch.
+            _ => worst_gradient = f64::INFINITY,
+        }
+    }
+    Some(Agreement { worst_gradient, worst_statistic, compared })
 }

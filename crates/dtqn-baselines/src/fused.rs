@@ -1,0 +1,226 @@
+//! DRQN's training update on burn-flex without autodiff (see [`dtqn_model::fused`]): the
+//! input projection of every step in one product, the recurrence as one `[B, h] · [h, 4h]`
+//! product per step, the gate nonlinearities and the cell update fused per row, and the
+//! backward pass through time written out.
+
+use crate::recurrent::RecurrentQNet;
+use dtqn_model::fused::host::{GradList, HostEmbedding, HostLinear, HostParam};
+use dtqn_model::fused::kernels::{
+    Buf, MatRef, add_bias, col_sums, lstm_cell, lstm_cell_backward, matmul, relu_mask,
+};
+use dtqn_model::fused::{FusedGradients, HostBatch, is_flex, td_loss};
+use dtqn_model::update::{TdBatch, UpdateConfig};
+
+/// A DRQN on the host.
+struct HostDrqn {
+    embedding: HostEmbedding,
+    w_ih: HostParam,
+    w_hh: HostParam,
+    b_ih: HostParam,
+    b_hh: HostParam,
+    head1: HostLinear,
+    head2: HostLinear,
+    hidden: usize,
+    pad_value: f32,
+    fill_padding: bool,
+}
+
+struct Cache {
+    embedding: dtqn_model::fused::host::EmbeddingCache,
+    /// LSTM inputs `[n, d_in]`.
+    x: Buf,
+    /// Gate activations `[n, 4h]`.
+    gates: Buf,
+    c: Buf,
+    h: Buf,
+    /// The head input (h, or the padding value at padded positions) `[n, h]`.
+    out: Buf,
+    hid: Buf,
+}
+
+impl HostDrqn {
+    /// `None` for ADRQN and DARQN (previous-action embedding, soft attention).
+    fn new(net: &RecurrentQNet) -> Option<Self> {
+        if net.action_embedding.is_some() || net.attention.is_some() {
+            return None;
+        }
+        Some(Self {
+            embedding: HostEmbedding::new(&net.embedding),
+            w_ih: HostParam::new(&net.lstm.weight_ih),
+            w_hh: HostParam::new(&net.lstm.weight_hh),
+            b_ih: HostParam::new(&net.lstm.bias_ih),
+            b_hh: HostParam::new(&net.lstm.bias_hh),
+            head1: HostLinear::new(&net.head.hidden),
+            head2: HostLinear::new(&net.head.out),
+            hidden: net.lstm.hidden(),
+            pad_value: net.pad_value,
+            fill_padding: net.fill_padding,
+        })
+    }
+
+    /// Q-values `[B·L, A]` of windows `obs` from a zero state, padded positions' LSTM outputs
+    /// replaced by the padding value.
+    fn forward(&self, obs: &[f32], valid: &[f32], b: usize, l: usize) -> (Buf, Cache) {
+        let (n, h) = (b * l, self.hidden);
+        let g4 = 4 * h;
+        let (x, embedding) = self.embedding.forward(obs, n);
+        let d_in = x.len() / n;
+        let bias: Vec<f32> =
+            self.b_ih.value.iter().zip(&self.b_hh.value).map(|(a, b)| a + b).collect();
+        let mut gates = Buf::scratch(n * g4);
+        let all = (n, g4, d_in);
+        matmul(
+            &mut gates,
+            0,
+            g4,
+            false,
+            all,
+            MatRef::rows(&x, d_in),
+            MatRef::rows(&self.w_ih.value, g4),
+            1.0,
+        );
+        add_bias(&mut gates, &bias, false);
+        let mut c = Buf::scratch(n * h);
+        let mut hs = Buf::scratch(n * h);
+        for t in 0..l {
+            if t > 0 {
+                // gates[·, t] += h[·, t−1] · W_hh, rows L apart.
+                let prev = MatRef::rows(&hs, l * h).at((t - 1) * h);
+                let w = MatRef::rows(&self.w_hh.value, g4);
+                matmul(&mut gates, t * g4, l * g4, true, (b, g4, h), prev, w, 1.0);
+            }
+            for bi in 0..b {
+                let r = bi * l + t;
+                let (c_before, c_rest) = c.split_at_mut(r * h);
+                let c_prev = (t > 0).then(|| &c_before[(r - 1) * h..]);
+                lstm_cell(
+                    &mut gates[r * g4..(r + 1) * g4],
+                    c_prev,
+                    &mut c_rest[..h],
+                    &mut hs[r * h..(r + 1) * h],
+                );
+            }
+        }
+        let mut out = Buf::copy(&hs);
+        if self.fill_padding {
+            for (row, v) in out.chunks_exact_mut(h).zip(valid) {
+                if *v == 0.0 {
+                    row.fill(self.pad_value);
+                }
+            }
+        }
+        let hid = self.head1.forward_act(&out, true);
+        let q = self.head2.forward(&hid);
+        (q, Cache { embedding, x, gates, c, h: hs, out, hid })
+    }
+
+    fn backward(&self, cache: &Cache, dq: &[f32], valid: &[f32], b: usize, l: usize) -> GradList {
+        let (n, h) = (b * l, self.hidden);
+        let g4 = 4 * h;
+        let mut list = GradList::default();
+        let mut g2 = self.head2.grad();
+        let mut dhid = Buf::scratch(n * self.head1.d_out);
+        self.head2.backward(&cache.hid, dq, &mut g2, Some((&mut dhid, false)));
+        self.head2.push(g2, &mut list);
+        relu_mask(&mut dhid, &cache.hid);
+        let mut g1 = self.head1.grad();
+        let mut dh = Buf::scratch(n * h);
+        self.head1.backward(&cache.out, &dhid, &mut g1, Some((&mut dh, false)));
+        self.head1.push(g1, &mut list);
+        if self.fill_padding {
+            for (row, v) in dh.chunks_exact_mut(h).zip(valid) {
+                if *v == 0.0 {
+                    row.fill(0.0);
+                }
+            }
+        }
+        let mut dgates = Buf::scratch(n * g4);
+        let mut dc = vec![0.0f32; b * h];
+        let mut dh_rec = Buf::zeros(b * h);
+        let mut dh_t = vec![0.0f32; h];
+        for t in (0..l).rev() {
+            for bi in 0..b {
+                let r = bi * l + t;
+                for ((o, a), c) in
+                    dh_t.iter_mut().zip(&dh[r * h..(r + 1) * h]).zip(&dh_rec[bi * h..(bi + 1) * h])
+                {
+                    *o = a + c;
+                }
+                let c_prev = (t > 0).then(|| &cache.c[(r - 1) * h..r * h]);
+                lstm_cell_backward(
+                    &cache.gates[r * g4..(r + 1) * g4],
+                    c_prev,
+                    &cache.c[r * h..(r + 1) * h],
+                    &dh_t,
+                    &mut dc[bi * h..(bi + 1) * h],
+                    &mut dgates[r * g4..(r + 1) * g4],
+                );
+            }
+            if t > 0 {
+                // dh[·, t−1] += dgates[·, t] · W_hhᵀ.
+                let dg = MatRef::rows(&dgates, l * g4).at(t * g4);
+                let wt = MatRef::rows(&self.w_hh.value, g4).t();
+                matmul(&mut dh_rec, 0, h, false, (b, h, g4), dg, wt, 1.0);
+            }
+        }
+        // dW_hh = Σ_t h_{t−1}ᵀ · dgates_t: h shifted down one step within each window.
+        let mut h_prev = Buf::scratch(n * h);
+        for bi in 0..b {
+            let base = bi * l * h;
+            h_prev[base..base + h].fill(0.0);
+            h_prev[base + h..base + l * h].copy_from_slice(&cache.h[base..base + (l - 1) * h]);
+        }
+        let mut dw_hh = vec![0.0; self.w_hh.value.len()];
+        let dg_all = MatRef::rows(&dgates, g4);
+        matmul(&mut dw_hh, 0, g4, false, (h, g4, n), MatRef::rows(&h_prev, h).t(), dg_all, 1.0);
+        let d_in = cache.x.len() / n;
+        let mut dw_ih = vec![0.0; self.w_ih.value.len()];
+        matmul(
+            &mut dw_ih,
+            0,
+            g4,
+            false,
+            (d_in, g4, n),
+            MatRef::rows(&cache.x, d_in).t(),
+            dg_all,
+            1.0,
+        );
+        let mut db = vec![0.0; g4];
+        col_sums(&dgates, g4, &mut db);
+        let mut dx = Buf::scratch(n * d_in);
+        let w_ih_t = MatRef::rows(&self.w_ih.value, g4).t();
+        matmul(&mut dx, 0, d_in, false, (n, d_in, g4), dg_all, w_ih_t, 1.0);
+        list.push(&self.w_hh, dw_hh);
+        list.push(&self.w_ih, dw_ih);
+        list.push(&self.b_ih, db.clone());
+        list.push(&self.b_hh, db);
+        self.embedding.backward(&cache.embedding, &dx, n, &mut list);
+        list
+    }
+}
+
+/// The fused update's gradients for a DRQN `policy` against `target` on burn-flex; `None`
+/// for ADRQN and DARQN, other devices, or `config.fused == false`.
+pub fn drqn_td_gradients(
+    policy: &RecurrentQNet,
+    target: &RecurrentQNet,
+    batch: &TdBatch,
+    config: &UpdateConfig,
+) -> Option<FusedGradients> {
+    let device = batch.obs.device();
+    if !config.fused || !is_flex(&device) {
+        return None;
+    }
+    let p = HostDrqn::new(policy)?;
+    let t = HostDrqn::new(target)?;
+    let hb = HostBatch::new(batch);
+    let (b, l) = (hb.b, hb.l);
+    let (q_next_policy, _) = p.forward(&hb.next_obs, &hb.valid, b, l);
+    let (q_next_target, _) = t.forward(&hb.next_obs, &hb.valid, b, l);
+    let (q, cache) = p.forward(&hb.obs, &hb.valid, b, l);
+    let n_actions = p.head2.d_out;
+    let (dq, mut stats) = td_loss(&q, &q_next_policy, &q_next_target, &hb, n_actions, config);
+    let mut grads = p.backward(&cache, &dq, &hb.valid, b, l);
+    stats.grad_norm = grads.clip(config.max_grad_norm);
+    Some(FusedGradients { grads: grads.into_params(&device.inner()), stats })
+}

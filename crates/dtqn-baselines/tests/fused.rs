@@ -1,0 +1,87 @@
+//! DRQN's fused CPU update computes the same gradients and statistics as burn's autodiff;
+//! ADRQN and DARQN keep autodiff.
+
+use burn::optim::AdamConfig;
+use burn::tensor::Device;
+use dtqn_baselines::{AdrqnConfig, DarqnConfig, DrqnConfig};
+use dtqn_model::fused::agreement;
+use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
+use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
+
+fn config() -> UpdateConfig {
+    UpdateConfig {
+        gamma: 0.95,
+        lr: 1e-3,
+        max_grad_norm: None,
+        loss_positions: LossPositions::All,
+        mask_padding: false,
+        fused: true,
+    }
+}
+
+fn check(spec: InputSpec, config: UpdateConfig) {
+    let cfg = DrqnConfig { d_model: 12, obs_embed_per_dim: 4 };
+    let device = Device::flex();
+    let mut policy = cfg.init(&spec, 1, &device.clone().autodiff());
+    let target = cfg.init(&spec, 2, &device);
+    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let warm = UpdateConfig { fused: false, lr: 3e-3, ..config.clone() };
+    for s in 0..3 {
+        let batch = TdBatch::random_padded(&spec, 5, 50 + s, &device);
+        policy = td_update(policy, &target, &mut optim, &batch, &warm).0;
+    }
+    let batch = TdBatch::random_padded(&spec, 5, 9, &device);
+    let a = agreement(&policy, &target, &batch, &config).expect("DRQN has a fused path");
+    assert!(a.compared >= 8, "{a:?}");
+    assert!(a.worst_gradient < 2e-4 && a.worst_statistic < 1e-4, "{a:?}");
+}
+
+#[test]
+fn drqn_discrete_observations() {
+    let spec = InputSpec {
+        obs_dim: 2,
+        obs_kind: ObsKind::Discrete { vocab_size: 6 },
+        n_actions: 3,
+        context_len: 7,
+        pad_value: 5.0,
+    };
+    check(spec, config());
+}
+
+#[test]
+fn drqn_continuous_observations_last_position_clipped_masked() {
+    let spec = InputSpec {
+        obs_dim: 3,
+        obs_kind: ObsKind::Continuous,
+        n_actions: 4,
+        context_len: 5,
+        pad_value: -5.0,
+    };
+    let cfg = UpdateConfig {
+        loss_positions: LossPositions::Last,
+        max_grad_norm: Some(0.01),
+        mask_padding: true,
+        ..config()
+    };
+    check(spec, cfg);
+}
+
+#[test]
+fn adrqn_and_darqn_keep_autodiff() {
+    let spec = InputSpec {
+        obs_dim: 2,
+        obs_kind: ObsKind::Discrete { vocab_size: 6 },
+        n_actions: 3,
+        context_len: 4,
+        pad_value: 5.0,
+    };
+    let device = Device::flex();
+    let batch = TdBatch::random_padded(&spec, 2, 1, &device);
+    let ad = device.clone().autodiff();
+    let adrqn = AdrqnConfig { d_model: 8, obs_embed_per_dim: 4, reference_batch: 2 };
+    let (p, t) = (adrqn.init(&spec, 1, &ad), adrqn.init(&spec, 2, &device));
+    assert!(p.fused_td_gradients(&t, &batch, &config()).is_none());
+    let darqn = DarqnConfig { d_model: 8, obs_embed_per_dim: 4, input: Default::default() };
+    let (p, t) = (darqn.init(&spec, 1, &ad), darqn.init(&spec, 2, &device));
+    assert!(p.fused_td_gradients(&t, &batch, &config()).is_none());
+}
