@@ -2,8 +2,8 @@
 
 use super::host::{EmbeddingCache, GradList, HostEmbedding, HostLinear, HostParam, LinearGrad};
 use super::kernels::{
-    Buf, MatRef, NormCache, add_relu, causal_softmax_t, causal_softmax_t_backward, layer_norm,
-    layer_norm_backward, matmul, padded, relu_mask, relu_masked,
+    Buf, MatRef, NormCache, Residual, add_relu, causal_softmax_t, causal_softmax_t_backward,
+    layer_norm, layer_norm_backward, matmul, padded, relu_mask, relu_masked, relu_masked_bias,
 };
 use crate::dtqn::Dtqn;
 use crate::position::PositionKind;
@@ -23,14 +23,14 @@ impl HostNorm {
         Self { gamma: HostParam::new(&n.gamma), beta: n.beta.as_ref().map(HostParam::new) }
     }
 
-    fn forward(&self, x: &[f32]) -> (Buf, NormCache) {
-        self.forward_res(x, None)
+    fn forward(&self, x: &[f32], keep: bool) -> (Buf, NormCache) {
+        self.forward_res(x, None, keep)
     }
 
-    /// LN(x + relu(res)).
-    fn forward_res(&self, x: &[f32], res: Option<&[f32]>) -> (Buf, NormCache) {
+    /// LN(x + relu(res)), keeping the backward's cache when `keep`.
+    fn forward_res(&self, x: &[f32], res: Option<Residual<'_>>, keep: bool) -> (Buf, NormCache) {
         let beta = self.beta.as_ref().map(|b| b.value.as_slice());
-        layer_norm(x, res, &self.gamma.value, beta, LN_EPS)
+        layer_norm(x, res, &self.gamma.value, beta, LN_EPS, keep)
     }
 
     /// `dx` as a new buffer.
@@ -184,7 +184,7 @@ impl HostDtqn {
 
     /// Q-values `[B·L, n_actions]` for windows `obs` (`[B, L, obs_dim]` row-major), and the
     /// activations for [`HostDtqn::backward`].
-    pub(crate) fn forward(&self, obs: &[f32], b: usize, l: usize) -> (Buf, Cache) {
+    pub(crate) fn forward(&self, obs: &[f32], b: usize, l: usize, keep: bool) -> (Buf, Cache) {
         let n = b * l;
         let (mut x, embedding) = self.embedding.forward(obs, n);
         let d = self.d;
@@ -198,36 +198,46 @@ impl HostDtqn {
         }
         let mut layers = Vec::with_capacity(self.layers.len());
         for layer in &self.layers {
-            let (y, c) = self.layer_forward(layer, x, b, l);
+            let (y, c) = self.layer_forward(layer, x, b, l, keep);
             layers.push(c);
             x = y;
         }
-        let (z, ln_f) = self.norm.forward(&x);
+        let (z, ln_f) = self.norm.forward(&x, keep);
         let g = self.head1.forward_act(&z, true);
         let q = self.head2.forward(&g);
         debug_assert_eq!(q.len(), n * self.n_actions);
         (q, Cache { embedding, layers, ln_f, z, g })
     }
 
-    fn layer_forward(&self, w: &HostLayer, x: Buf, b: usize, l: usize) -> (Buf, LayerCache) {
+    fn layer_forward(
+        &self,
+        w: &HostLayer,
+        x: Buf,
+        b: usize,
+        l: usize,
+        keep: bool,
+    ) -> (Buf, LayerCache) {
         match self.order {
             LayerOrder::PostNorm => {
                 let qkv = w.in_proj.forward(&x);
                 let (p, ctx) = self.attention(&qkv, b, l);
-                let ao = w.out_proj.forward(&ctx);
-                let (x1, ln1) = w.norm1.forward_res(&x, Some(&ao));
+                // The output projection's and the FFN's biases are added inside the combine.
+                let ao = w.out_proj.forward_unbiased(&ctx);
+                let res = Residual { y: &ao, bias: w.out_proj.bias() };
+                let (x1, ln1) = w.norm1.forward_res(&x, Some(res), keep);
                 let h1 = w.ffn1.forward_act(&x1, true);
-                let f = w.ffn2.forward(&h1);
-                let (x2, ln2) = w.norm2.forward_res(&x1, Some(&f));
+                let f = w.ffn2.forward_unbiased(&h1);
+                let res = Residual { y: &f, bias: w.ffn2.bias() };
+                let (x2, ln2) = w.norm2.forward_res(&x1, Some(res), keep);
                 (x2, LayerCache { x, n1: None, ln1, qkv, p, ctx, ao, ffn_in: x1, ln2, h1, f })
             }
             LayerOrder::IdentityMap => {
-                let (n1, ln1) = w.norm1.forward(&x);
+                let (n1, ln1) = w.norm1.forward(&x, keep);
                 let qkv = w.in_proj.forward(&n1);
                 let (p, ctx) = self.attention(&qkv, b, l);
                 let ao = w.out_proj.forward(&ctx);
                 let x1 = add_relu(&x, &ao);
-                let (n2, ln2) = w.norm2.forward(&x1);
+                let (n2, ln2) = w.norm2.forward(&x1, keep);
                 let h1 = w.ffn1.forward_act(&n2, true);
                 let f = w.ffn2.forward(&h1);
                 let x2 = add_relu(&x1, &f);
@@ -356,14 +366,14 @@ impl HostDtqn {
             LayerOrder::PostNorm => {
                 // x2 = LN2(x1 + relu(f)), f = ffn2(relu(ffn1(x1))), x1 = LN1(x + relu(ao)).
                 let du2 = w.norm2.backward(&dy, &c.ln2, &mut g.norm2);
-                let df = relu_masked(&du2, &c.f);
+                let df = relu_masked_bias(&du2, &c.f, &w.ffn2.bias_or_zero());
                 let mut dh1 = Buf::scratch(df.len() * 4);
                 w.ffn2.backward(&c.h1, &df, &mut g.ffn2, Some((&mut dh1, false)));
                 relu_mask(&mut dh1, &c.h1);
                 let mut dx1 = du2;
                 w.ffn1.backward(&c.ffn_in, &dh1, &mut g.ffn1, Some((&mut dx1, true)));
                 let du1 = w.norm1.backward(&dx1, &c.ln1, &mut g.norm1);
-                let dao = relu_masked(&du1, &c.ao);
+                let dao = relu_masked_bias(&du1, &c.ao, &w.out_proj.bias_or_zero());
                 let mut dctx = Buf::scratch(dao.len());
                 w.out_proj.backward(&c.ctx, &dao, &mut g.out_proj, Some((&mut dctx, false)));
                 let dqkv = self.attention_backward(&c.qkv, &c.p, &dctx, b, l);

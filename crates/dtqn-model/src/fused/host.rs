@@ -57,6 +57,24 @@ impl HostLinear {
         self.forward_act(x, false)
     }
 
+    /// `x · w` without the bias (for callers that fuse it into the next pass).
+    pub fn forward_unbiased(&self, x: &[f32]) -> Buf {
+        linear(x, &self.w.value, None, self.d_in, self.d_out, false)
+    }
+
+    /// The bias values, if any.
+    pub fn bias(&self) -> Option<&[f32]> {
+        self.b.as_ref().map(|b| b.value.as_slice())
+    }
+
+    /// The bias values, or zeros when there is none.
+    pub fn bias_or_zero(&self) -> std::borrow::Cow<'_, [f32]> {
+        match &self.b {
+            Some(b) => std::borrow::Cow::Borrowed(&b.value),
+            None => std::borrow::Cow::Owned(vec![0.0; self.d_out]),
+        }
+    }
+
     /// The output, through a ReLU when `relu`.
     pub fn forward_act(&self, x: &[f32], relu: bool) -> Buf {
         let b = self.b.as_ref().map(|b| b.value.as_slice());

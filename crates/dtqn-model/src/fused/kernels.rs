@@ -358,11 +358,25 @@ multiversion! {
 }
 
 multiversion! {
-    /// `out = relu(g)` where `y > 0`, as a new buffer: `g ⊙ [y > 0]`.
+    /// `g ⊙ [y > 0]` as a new buffer.
     pub fn relu_masked(g: &[f32], y: &[f32]) -> Buf {
         let mut out = Buf::scratch(g.len());
         for ((o, g), y) in out.iter_mut().zip(g).zip(y) {
             *o = if *y > 0.0 { *g } else { 0.0 };
+        }
+        out
+    }
+}
+
+multiversion! {
+    /// `g ⊙ [y + bias > 0]` as a new buffer (rows of `bias.len()`).
+    pub fn relu_masked_bias(g: &[f32], y: &[f32], bias: &[f32]) -> Buf {
+        let mut out = Buf::scratch(g.len());
+        let w = bias.len();
+        for ((o, g), y) in out.chunks_exact_mut(w).zip(g.chunks_exact(w)).zip(y.chunks_exact(w)) {
+            for (((o, g), y), b) in o.iter_mut().zip(g).zip(y).zip(bias) {
+                *o = if y + b > 0.0 { *g } else { 0.0 };
+            }
         }
         out
     }
@@ -429,27 +443,44 @@ pub struct NormCache {
     pub rstd: Vec<f32>,
 }
 
+/// The second input of [`layer_norm`]'s combine: `relu(y + bias)` is added to `x` first.
+#[derive(Clone, Copy)]
+pub struct Residual<'a> {
+    /// The sublayer output (without its bias), rows like `x`.
+    pub y: &'a [f32],
+    /// The sublayer's bias, added before the ReLU.
+    pub bias: Option<&'a [f32]>,
+}
+
 multiversion! {
     /// LayerNorm over rows of width `gamma.len()` (biased variance, ε inside the root, as burn
-    /// and PyTorch) of `x`, or of `x + relu(res)` when `res` is given (the post-norm combine,
-    /// without writing the sum out).
+    /// and PyTorch) of `x`, or of `x + relu(y + bias)` with a [`Residual`] (the post-norm
+    /// combine, without writing the sum out). `keep = false` (no backward to follow) stores no
+    /// [`NormCache`] contents.
     pub fn layer_norm(
         x: &[f32],
-        res: Option<&[f32]>,
+        res: Option<Residual<'_>>,
         gamma: &[f32],
         beta: Option<&[f32]>,
         eps: f32,
+        keep: bool,
     ) -> (Buf, NormCache) {
         let d = gamma.len();
         let rows = x.len() / d;
         let mut y = Buf::scratch(x.len());
-        let mut xhat = Buf::scratch(x.len());
-        let mut rstd = vec![0.0; rows];
+        let mut xhat = if keep { Buf::scratch(x.len()) } else { Buf::scratch(d) };
+        let mut rstd = vec![0.0; if keep { rows } else { 0 }];
         for r in 0..rows {
             let row = &x[r * d..(r + 1) * d];
-            let xh = &mut xhat[r * d..(r + 1) * d];
+            let xh = if keep { &mut xhat[r * d..(r + 1) * d] } else { &mut xhat[..d] };
             match res {
-                Some(res) => {
+                Some(Residual { y: res, bias: Some(b) }) => {
+                    let res = &res[r * d..(r + 1) * d];
+                    for (((h, x), y), b) in xh.iter_mut().zip(row).zip(res).zip(b) {
+                        *h = x + (y + b).max(0.0);
+                    }
+                }
+                Some(Residual { y: res, bias: None }) => {
                     for ((h, x), y) in xh.iter_mut().zip(row).zip(&res[r * d..(r + 1) * d]) {
                         *h = x + y.max(0.0);
                     }
@@ -461,7 +492,9 @@ multiversion! {
                 *v -= mean;
             }
             let s = 1.0 / (dot(xh, xh) / d as f32 + eps).sqrt();
-            rstd[r] = s;
+            if keep {
+                rstd[r] = s;
+            }
             let out = &mut y[r * d..(r + 1) * d];
             match beta {
                 Some(beta) => {
@@ -477,6 +510,9 @@ multiversion! {
                     }
                 }
             }
+        }
+        if !keep {
+            xhat.clear();
         }
         (y, NormCache { xhat, rstd })
     }
@@ -811,10 +847,10 @@ mod tests {
         let beta = [0.1, 0.0, 0.2, -0.3];
         let dy: Vec<f32> = (0..12).map(|i| ((i * 3) % 7) as f32 * 0.1 - 0.2).collect();
         let loss = |x: &[f32]| -> f64 {
-            let (y, _) = layer_norm(x, None, &gamma, Some(&beta), 1e-5);
+            let (y, _) = layer_norm(x, None, &gamma, Some(&beta), 1e-5, false);
             y.iter().zip(&dy).map(|(a, b)| f64::from(a * b)).sum()
         };
-        let (_, cache) = layer_norm(&x, None, &gamma, Some(&beta), 1e-5);
+        let (_, cache) = layer_norm(&x, None, &gamma, Some(&beta), 1e-5, true);
         let (mut dg, mut db) = ([0.0; 4], [0.0; 4]);
         let mut dx = vec![7.0; 12];
         layer_norm_backward(&dy, &cache, &gamma, &mut dg, Some(&mut db), &mut dx, false);

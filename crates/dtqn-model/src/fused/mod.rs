@@ -173,9 +173,9 @@ pub fn dtqn_td_gradients(
     let t = dtqn::HostDtqn::new(target)?;
     let hb = HostBatch::new(batch);
     let (b, l) = (hb.b, hb.l);
-    let (q_next_policy, _) = p.forward(&hb.next_obs, b, l);
-    let (q_next_target, _) = t.forward(&hb.next_obs, b, l);
-    let (q, cache) = p.forward(&hb.obs, b, l);
+    let (q_next_policy, _) = p.forward(&hb.next_obs, b, l, false);
+    let (q_next_target, _) = t.forward(&hb.next_obs, b, l, false);
+    let (q, cache) = p.forward(&hb.obs, b, l, true);
     let (dq, mut stats) = td_loss(&q, &q_next_policy, &q_next_target, &hb, p.n_actions(), config);
     let mut grads = p.backward(&cache, &dq, b, l);
     stats.grad_norm = grads.clip(config.max_grad_norm);
