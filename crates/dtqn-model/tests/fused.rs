@@ -83,9 +83,23 @@ fn continuous_observations_no_positions_masked_padding() {
 
 #[test]
 fn longer_windows_than_one_softmax_vector() {
-    // k = 37: attention blocks wider than 16 and 32 floats, padded to 48.
+    // k = 37: attention blocks wider than 16 and 32 floats, padded to 48 (8-wide heads: the
+    // matrix-product attention).
     let spec = InputSpec { context_len: 37, ..spec(ObsKind::Discrete { vocab_size: 7 }) };
     compare(spec, net(LayerOrder::PostNorm, PositionKind::Learned), config());
+}
+
+#[test]
+fn sixteen_wide_heads() {
+    // 16-wide heads (d 32 / 2 heads: the AVX-512 attention kernels where the CPU has them),
+    // short and long windows, both LayerNorm orders.
+    for k in [6, 37] {
+        let spec = InputSpec { context_len: k, ..spec(ObsKind::Discrete { vocab_size: 7 }) };
+        let cfg = DtqnConfig { d_model: 32, ..net(LayerOrder::PostNorm, PositionKind::Learned) };
+        compare(spec.clone(), cfg.clone(), config());
+        let cfg = DtqnConfig { layer_order: LayerOrder::IdentityMap, ..cfg };
+        compare(spec, cfg, UpdateConfig { loss_positions: LossPositions::Last, ..config() });
+    }
 }
 
 #[test]

@@ -1,9 +1,10 @@
 //! DTQN's forward and backward passes written out by hand on host buffers.
 
+use super::attn16;
 use super::host::{EmbeddingCache, GradList, HostEmbedding, HostLinear, HostParam, LinearGrad};
 use super::kernels::{
-    Buf, MatRef, NormCache, Residual, add_relu, causal_softmax_t, causal_softmax_t_backward,
-    layer_norm, layer_norm_backward, matmul, padded, relu_mask, relu_masked, relu_masked_bias,
+    Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
+    relu_mask, relu_masked, relu_masked_bias,
 };
 use crate::dtqn::Dtqn;
 use crate::position::PositionKind;
@@ -247,7 +248,8 @@ impl HostDtqn {
     }
 
     /// Causal multi-head attention on packed `qkv` (`[B·L, 3d]`, q then k then v): the
-    /// probabilities `[B, H, L, L]` and the context `[B·L, d]`.
+    /// probabilities `[B, H, L, L]` and the context `[B·L, d]`. 16-wide heads use the AVX-512
+    /// kernels of [`attn16`] where the CPU has them; others small matrix products.
     fn attention(&self, qkv: &[f32], b: usize, l: usize) -> (Buf, Buf) {
         let (d, h) = (self.d, self.heads);
         let dh = d / h;
@@ -255,6 +257,19 @@ impl HostDtqn {
         let lp = padded(l);
         let mut p = Buf::scratch(b * h * l * lp);
         let mut ctx = Buf::scratch(b * l * d);
+        if dh == 16 && attn16::available() {
+            let mut qt = Buf::scratch(16 * lp);
+            for bi in 0..b {
+                for hi in 0..h {
+                    let head = attn16::Head { base: bi * l * 3 * d + hi * dh, d, l };
+                    let po = (bi * h + hi) * l * lp;
+                    let pt = &mut p[po..po + l * lp];
+                    let at = bi * l * d + hi * dh;
+                    attn16::forward(qkv, head, scale, pt, &mut ctx, at, &mut qt);
+                }
+            }
+            return (p, ctx);
+        }
         let qkv_m = MatRef::rows(qkv, 3 * d);
         for bi in 0..b {
             for hi in 0..h {
@@ -265,7 +280,7 @@ impl HostDtqn {
                 let v = qkv_m.at(base + 2 * d);
                 // Pᵀ = softmax(K·Qᵀ) column-wise; ctx = P·V.
                 matmul(&mut p, po, lp, false, (l, l, dh), k, q.t(), 1.0);
-                causal_softmax_t(&mut p[po..po + l * lp], l, scale);
+                attn16::softmax(&mut p[po..po + l * lp], l, scale);
                 let pm = MatRef::rows(&p, lp).at(po).t();
                 matmul(&mut ctx, bi * l * d + hi * dh, d, false, (l, dh, l), pm, v, 1.0);
             }
@@ -280,6 +295,19 @@ impl HostDtqn {
         let scale = 1.0 / (dh as f32).sqrt();
         let mut dqkv = Buf::scratch(b * l * 3 * d);
         let lp = padded(l);
+        if dh == 16 && attn16::available() {
+            let mut work = Buf::scratch(16 * lp + l * lp);
+            for bi in 0..b {
+                for hi in 0..h {
+                    let head = attn16::Head { base: bi * l * 3 * d + hi * dh, d, l };
+                    let po = (bi * h + hi) * l * lp;
+                    let pt = &p[po..po + l * lp];
+                    let at = bi * l * d + hi * dh;
+                    attn16::backward(qkv, head, scale, pt, dctx, at, &mut dqkv, &mut work);
+                }
+            }
+            return dqkv;
+        }
         let mut ds = Buf::scratch(l * lp);
         let qkv_m = MatRef::rows(qkv, 3 * d);
         let dctx_m = MatRef::rows(dctx, d);
@@ -294,7 +322,7 @@ impl HostDtqn {
                 // dQ = (dSᵀ)ᵀ·K·s, dK = dSᵀ·Q·s.
                 matmul(&mut dqkv, base + 2 * d, 3 * d, false, (l, dh, l), pt, dc, 1.0);
                 matmul(&mut ds, 0, lp, false, (l, l, dh), v, dc.t(), 1.0);
-                causal_softmax_t_backward(&mut ds, &p[po..po + l * lp], l);
+                attn16::softmax_backward(&mut ds, &p[po..po + l * lp], l);
                 let dst = MatRef::rows(&ds, lp);
                 matmul(&mut dqkv, base, 3 * d, false, (l, dh, l), dst.t(), k, scale);
                 matmul(&mut dqkv, base + d, 3 * d, false, (l, dh, l), dst, q, scale);

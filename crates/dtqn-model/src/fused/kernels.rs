@@ -6,7 +6,7 @@ use std::ops::{Deref, DerefMut};
 use std::sync::OnceLock;
 
 /// 2: AVX-512, 1: AVX2 + FMA, 0: neither (or not x86-64).
-fn simd_level() -> u8 {
+pub(crate) fn simd_level() -> u8 {
     static LEVEL: OnceLock<u8> = OnceLock::new();
     *LEVEL.get_or_init(|| {
         #[cfg(target_arch = "x86_64")]

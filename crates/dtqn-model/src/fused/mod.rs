@@ -10,6 +10,7 @@
 //! gradients go back into burn as [`GradientsParams`], so burn's optimizer, the checkpoints and
 //! every other device are untouched. The math is the autodiff path's; tests compare the two.
 
+pub(crate) mod attn16;
 pub mod host;
 pub mod kernels;
 
