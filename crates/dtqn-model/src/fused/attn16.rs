@@ -166,9 +166,9 @@ mod imp {
             }
             for j in 0..l {
                 let row = p.add(j * lp);
-                for ch in j / 16..nc {
+                for (ch, inv) in sum.iter().enumerate().skip(j / 16) {
                     let x = _mm512_loadu_ps(row.add(ch * 16));
-                    _mm512_storeu_ps(row.add(ch * 16), _mm512_mul_ps(x, sum[ch]));
+                    _mm512_storeu_ps(row.add(ch * 16), _mm512_mul_ps(x, *inv));
                 }
             }
         }
