@@ -8,7 +8,7 @@ use dtqn_model::fused::host::{GradList, HostEmbedding, HostLinear, HostParam};
 use dtqn_model::fused::kernels::{
     Buf, MatRef, add_bias, col_sums, lstm_cell, lstm_cell_backward, matmul, relu_mask,
 };
-use dtqn_model::fused::{FusedGradients, HostBatch, is_flex, td_loss};
+use dtqn_model::fused::{FusedGradients, HostNet, fused_td_gradients};
 use dtqn_model::update::{TdBatch, UpdateConfig};
 
 /// A DRQN on the host.
@@ -60,7 +60,7 @@ impl HostDrqn {
 
     /// Q-values `[B·L, A]` of windows `obs` from a zero state, padded positions' LSTM outputs
     /// replaced by the padding value.
-    fn forward(&self, obs: &[f32], valid: &[f32], b: usize, l: usize) -> (Buf, Cache) {
+    fn run(&self, obs: &[f32], valid: &[f32], b: usize, l: usize) -> (Buf, Cache) {
         let (n, h) = (b * l, self.hidden);
         let g4 = 4 * h;
         let (x, embedding) = self.embedding.forward(obs, n);
@@ -114,7 +114,7 @@ impl HostDrqn {
         (q, Cache { embedding, x, gates, c, h: hs, out, hid })
     }
 
-    fn backward(&self, cache: &Cache, dq: &[f32], valid: &[f32], b: usize, l: usize) -> GradList {
+    fn grads(&self, cache: &Cache, dq: &[f32], valid: &[f32], b: usize, l: usize) -> GradList {
         let (n, h) = (b * l, self.hidden);
         let g4 = 4 * h;
         let mut list = GradList::default();
@@ -199,6 +199,22 @@ impl HostDrqn {
     }
 }
 
+impl HostNet for HostDrqn {
+    type Cache = Cache;
+
+    fn forward(&self, obs: &[f32], valid: &[f32], b: usize, l: usize, _: bool) -> (Buf, Cache) {
+        self.run(obs, valid, b, l)
+    }
+
+    fn backward(&self, cache: &Cache, dq: &[f32], valid: &[f32], b: usize, l: usize) -> GradList {
+        self.grads(cache, dq, valid, b, l)
+    }
+
+    fn n_actions(&self) -> usize {
+        self.head2.d_out
+    }
+}
+
 /// The fused update's gradients for a DRQN `policy` against `target` on burn-flex; `None`
 /// for ADRQN and DARQN, other devices, or `config.fused == false`.
 pub fn drqn_td_gradients(
@@ -207,20 +223,5 @@ pub fn drqn_td_gradients(
     batch: &TdBatch,
     config: &UpdateConfig,
 ) -> Option<FusedGradients> {
-    let device = batch.obs.device();
-    if !config.fused || !is_flex(&device) {
-        return None;
-    }
-    let p = HostDrqn::new(policy)?;
-    let t = HostDrqn::new(target)?;
-    let hb = HostBatch::new(batch);
-    let (b, l) = (hb.b, hb.l);
-    let (q_next_policy, _) = p.forward(&hb.next_obs, &hb.valid, b, l);
-    let (q_next_target, _) = t.forward(&hb.next_obs, &hb.valid, b, l);
-    let (q, cache) = p.forward(&hb.obs, &hb.valid, b, l);
-    let n_actions = p.head2.d_out;
-    let (dq, mut stats) = td_loss(&q, &q_next_policy, &q_next_target, &hb, n_actions, config);
-    let mut grads = p.backward(&cache, &dq, &hb.valid, b, l);
-    stats.grad_norm = grads.clip(config.max_grad_norm);
-    Some(FusedGradients { grads: grads.into_params(&device.inner()), stats })
+    fused_td_gradients(batch, config, || Some((HostDrqn::new(policy)?, HostDrqn::new(target)?)))
 }

@@ -1,11 +1,10 @@
 //! DRQN's fused CPU update computes the same gradients and statistics as burn's autodiff;
 //! ADRQN and DARQN keep autodiff.
 
-use burn::optim::AdamConfig;
 use burn::tensor::Device;
 use dtqn_baselines::{AdrqnConfig, DarqnConfig, DrqnConfig};
-use dtqn_model::fused::agreement;
-use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
+use dtqn_model::fused::warmed_agreement;
+use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig};
 use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
 
 fn config() -> UpdateConfig {
@@ -21,17 +20,7 @@ fn config() -> UpdateConfig {
 
 fn check(spec: InputSpec, config: UpdateConfig) {
     let cfg = DrqnConfig { d_model: 12, obs_embed_per_dim: 4 };
-    let device = Device::flex();
-    let mut policy = cfg.init(&spec, 1, &device.clone().autodiff());
-    let target = cfg.init(&spec, 2, &device);
-    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
-    let warm = UpdateConfig { fused: false, lr: 3e-3, ..config.clone() };
-    for s in 0..3 {
-        let batch = TdBatch::random_padded(&spec, 5, 50 + s, &device);
-        policy = td_update(policy, &target, &mut optim, &batch, &warm).0;
-    }
-    let batch = TdBatch::random_padded(&spec, 5, 9, &device);
-    let a = agreement(&policy, &target, &batch, &config).expect("DRQN has a fused path");
+    let a = warmed_agreement(&cfg, &spec, &config, 5).expect("DRQN has a fused path");
     assert!(a.compared >= 8, "{a:?}");
     assert!(a.worst_gradient < 2e-4 && a.worst_statistic < 1e-4, "{a:?}");
 }

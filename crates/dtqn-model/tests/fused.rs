@@ -1,28 +1,15 @@
 //! The fused CPU update computes the same gradients and statistics as burn's autodiff.
 
-use burn::optim::AdamConfig;
 use burn::tensor::Device;
-use dtqn_model::fused::agreement;
+use dtqn_model::fused::warmed_agreement;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
-use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
+use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig};
 use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetwork, QNetworkConfig};
 
-/// A policy that has taken a few autodiff steps (so LayerNorms and positions are off their
-/// initial values) against a differently seeded target, compared on a fresh padded batch.
 fn compare(spec: InputSpec, cfg: DtqnConfig, config: UpdateConfig) {
-    let device = Device::flex();
-    let mut policy = cfg.init(&spec, 1, &device.clone().autodiff());
-    let target = cfg.init(&spec, 2, &device);
-    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
-    let warm = UpdateConfig { fused: false, lr: 3e-3, ..config.clone() };
-    for s in 0..3 {
-        let batch = TdBatch::random_padded(&spec, 6, 100 + s, &device);
-        policy = td_update(policy, &target, &mut optim, &batch, &warm).0;
-    }
-    let batch = TdBatch::random_padded(&spec, 6, 7, &device);
-    let a = agreement(&policy, &target, &batch, &config).expect("a fused path");
+    let a = warmed_agreement(&cfg, &spec, &config, 6).expect("a fused path");
     assert!(a.compared >= 10, "{a:?}");
     assert!(a.worst_gradient < 2e-4 && a.worst_statistic < 1e-4, "{cfg:?}: {a:?}");
 }

@@ -1,5 +1,6 @@
 //! DTQN's forward and backward passes written out by hand on host buffers.
 
+use super::HostNet;
 use super::attn16;
 use super::host::{EmbeddingCache, GradList, HostEmbedding, HostLinear, HostParam, LinearGrad};
 use super::kernels::{
@@ -185,7 +186,7 @@ impl HostDtqn {
 
     /// Q-values `[B·L, n_actions]` for windows `obs` (`[B, L, obs_dim]` row-major), and the
     /// activations for [`HostDtqn::backward`].
-    pub(crate) fn forward(&self, obs: &[f32], b: usize, l: usize, keep: bool) -> (Buf, Cache) {
+    fn run(&self, obs: &[f32], b: usize, l: usize, keep: bool) -> (Buf, Cache) {
         let n = b * l;
         let (mut x, embedding) = self.embedding.forward(obs, n);
         let d = self.d;
@@ -333,7 +334,7 @@ impl HostDtqn {
 
     /// Parameter gradients for `dq` (`[b·L, n_actions]`, the loss gradient of the Q-values of
     /// the first `b` windows of the cached forward; later windows do not enter the loss).
-    pub(crate) fn backward(&self, cache: &Cache, dq: &[f32], b: usize, l: usize) -> GradList {
+    fn grads(&self, cache: &Cache, dq: &[f32], b: usize, l: usize) -> GradList {
         let d = self.d;
         let n = b * l;
         let mut list = GradList::default();
@@ -432,9 +433,20 @@ impl HostDtqn {
             }
         }
     }
+}
 
-    /// Number of actions.
-    pub(crate) fn n_actions(&self) -> usize {
+impl HostNet for HostDtqn {
+    type Cache = Cache;
+
+    fn forward(&self, obs: &[f32], _: &[f32], b: usize, l: usize, keep: bool) -> (Buf, Cache) {
+        self.run(obs, b, l, keep)
+    }
+
+    fn backward(&self, cache: &Cache, dq: &[f32], _: &[f32], b: usize, l: usize) -> GradList {
+        self.grads(cache, dq, b, l)
+    }
+
+    fn n_actions(&self) -> usize {
         self.n_actions
     }
 }

@@ -157,30 +157,70 @@ impl Stats {
     }
 }
 
-/// The fused update's gradients for a DTQN `policy` against `target`, when both run on
-/// burn-flex and use only what the fused passes implement (residual combine, no dropout);
-/// `None` otherwise, and the caller falls back to autodiff.
+/// A network's forward and backward passes on host buffers, for [`fused_td_gradients`].
+pub trait HostNet {
+    /// What the backward needs from a forward.
+    type Cache;
+    /// Q-values `[B·L, n_actions]` of windows `obs` (`[B, L, features]`; `valid` `[B, L]`
+    /// marks real positions), keeping the backward's activations when `keep`.
+    fn forward(
+        &self,
+        obs: &[f32],
+        valid: &[f32],
+        b: usize,
+        l: usize,
+        keep: bool,
+    ) -> (kernels::Buf, Self::Cache);
+    /// Parameter gradients for `dq`, the loss gradient of the cached forward's Q-values.
+    fn backward(
+        &self,
+        cache: &Self::Cache,
+        dq: &[f32],
+        valid: &[f32],
+        b: usize,
+        l: usize,
+    ) -> host::GradList;
+    /// Number of actions.
+    fn n_actions(&self) -> usize;
+}
+
+/// One fused update's clipped gradients: when `config.fused` is set and `batch` is on
+/// burn-flex, builds the host policy and target with `host` (`None`: the network uses
+/// something the fused passes do not implement), runs the policy and target forwards on the
+/// next windows, the cached policy forward, the TD loss, the backward and the global-norm
+/// clip. `None` makes the caller fall back to autodiff.
+pub fn fused_td_gradients<H: HostNet>(
+    batch: &TdBatch,
+    config: &UpdateConfig,
+    host: impl FnOnce() -> Option<(H, H)>,
+) -> Option<FusedGradients> {
+    let device = batch.obs.device();
+    if !config.fused || !is_flex(&device) {
+        return None;
+    }
+    let (p, t) = host()?;
+    let hb = HostBatch::new(batch);
+    let (b, l, valid) = (hb.b, hb.l, &hb.valid);
+    let (q_next_policy, _) = p.forward(&hb.next_obs, valid, b, l, false);
+    let (q_next_target, _) = t.forward(&hb.next_obs, valid, b, l, false);
+    let (q, cache) = p.forward(&hb.obs, valid, b, l, true);
+    let (dq, mut stats) = td_loss(&q, &q_next_policy, &q_next_target, &hb, p.n_actions(), config);
+    let mut grads = p.backward(&cache, &dq, valid, b, l);
+    stats.grad_norm = grads.clip(config.max_grad_norm);
+    Some(FusedGradients { grads: grads.into_params(&device.inner()), stats })
+}
+
+/// The fused update's gradients for a DTQN `policy` against `target` (residual combine, no
+/// dropout; see [`fused_td_gradients`]).
 pub fn dtqn_td_gradients(
     policy: &crate::Dtqn,
     target: &crate::Dtqn,
     batch: &TdBatch,
     config: &UpdateConfig,
 ) -> Option<FusedGradients> {
-    let device = batch.obs.device();
-    if !config.fused || !is_flex(&device) {
-        return None;
-    }
-    let p = dtqn::HostDtqn::new(policy)?;
-    let t = dtqn::HostDtqn::new(target)?;
-    let hb = HostBatch::new(batch);
-    let (b, l) = (hb.b, hb.l);
-    let (q_next_policy, _) = p.forward(&hb.next_obs, b, l, false);
-    let (q_next_target, _) = t.forward(&hb.next_obs, b, l, false);
-    let (q, cache) = p.forward(&hb.obs, b, l, true);
-    let (dq, mut stats) = td_loss(&q, &q_next_policy, &q_next_target, &hb, p.n_actions(), config);
-    let mut grads = p.backward(&cache, &dq, b, l);
-    stats.grad_norm = grads.clip(config.max_grad_norm);
-    Some(FusedGradients { grads: grads.into_params(&device.inner()), stats })
+    fused_td_gradients(batch, config, || {
+        Some((dtqn::HostDtqn::new(policy)?, dtqn::HostDtqn::new(target)?))
+    })
 }
 
 /// How far a network's fused gradients are from burn's autodiff on one batch.
@@ -257,4 +297,26 @@ pub fn agreement<N: QNetwork>(
         }
     }
     Some(Agreement { worst_gradient, worst_statistic, compared })
+}
+
+/// [`agreement`] for a network built from `cfg` that first takes three autodiff steps (so no
+/// parameter sits at its initial value) against a differently seeded target, compared on a
+/// fresh padded batch of `b` windows (for tests).
+pub fn warmed_agreement<C: crate::QNetworkConfig>(
+    cfg: &C,
+    spec: &crate::InputSpec,
+    config: &UpdateConfig,
+    b: usize,
+) -> Option<Agreement> {
+    use burn::optim::AdamConfig;
+    let device = Device::flex();
+    let mut policy = cfg.init(spec, 1, &device.clone().autodiff());
+    let target = cfg.init(spec, 2, &device);
+    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let warm = UpdateConfig { fused: false, lr: 3e-3, ..config.clone() };
+    for s in 0..3 {
+        let batch = TdBatch::random_padded(spec, b, 100 + s, &device);
+        policy = crate::update::td_update(policy, &target, &mut optim, &batch, &warm).0;
+    }
+    agreement(&policy, &target, &TdBatch::random_padded(spec, b, 7, &device), config)
 }
