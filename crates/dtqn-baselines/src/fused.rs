@@ -4,9 +4,9 @@
 //! backward pass through time written out.
 
 use crate::recurrent::RecurrentQNet;
-use dtqn_model::fused::host::{GradList, HostEmbedding, HostLinear, HostParam};
+use dtqn_model::fused::host::{GradList, HostEmbedding, HostHead, HostParam};
 use dtqn_model::fused::kernels::{
-    Buf, MatRef, add_bias, col_sums, lstm_cell, lstm_cell_backward, matmul, relu_mask,
+    Buf, MatRef, add_bias, col_sums, lstm_cell, lstm_cell_backward, matmul,
 };
 use dtqn_model::fused::{FusedGradients, HostNet, fused_td_gradients};
 use dtqn_model::update::{TdBatch, UpdateConfig};
@@ -18,8 +18,7 @@ struct HostDrqn {
     w_hh: HostParam,
     b_ih: HostParam,
     b_hh: HostParam,
-    head1: HostLinear,
-    head2: HostLinear,
+    head: HostHead,
     hidden: usize,
     pad_value: f32,
     fill_padding: bool,
@@ -50,8 +49,7 @@ impl HostDrqn {
             w_hh: HostParam::new(&net.lstm.weight_hh),
             b_ih: HostParam::new(&net.lstm.bias_ih),
             b_hh: HostParam::new(&net.lstm.bias_hh),
-            head1: HostLinear::new(&net.head.hidden),
-            head2: HostLinear::new(&net.head.out),
+            head: HostHead::new(&net.head.hidden, &net.head.out),
             hidden: net.lstm.hidden(),
             pad_value: net.pad_value,
             fill_padding: net.fill_padding,
@@ -109,8 +107,7 @@ impl HostDrqn {
                 }
             }
         }
-        let hid = self.head1.forward_act(&out, true);
-        let q = self.head2.forward(&hid);
+        let (hid, q) = self.head.forward(&out);
         (q, Cache { embedding, x, gates, c, h: hs, out, hid })
     }
 
@@ -118,15 +115,7 @@ impl HostDrqn {
         let (n, h) = (b * l, self.hidden);
         let g4 = 4 * h;
         let mut list = GradList::default();
-        let mut g2 = self.head2.grad();
-        let mut dhid = Buf::scratch(n * self.head1.d_out);
-        self.head2.backward(&cache.hid, dq, &mut g2, Some((&mut dhid, false)));
-        self.head2.push(g2, &mut list);
-        relu_mask(&mut dhid, &cache.hid);
-        let mut g1 = self.head1.grad();
-        let mut dh = Buf::scratch(n * h);
-        self.head1.backward(&cache.out, &dhid, &mut g1, Some((&mut dh, false)));
-        self.head1.push(g1, &mut list);
+        let mut dh = self.head.backward(&cache.out, &cache.hid, dq, &mut list);
         if self.fill_padding {
             for (row, v) in dh.chunks_exact_mut(h).zip(valid) {
                 if *v == 0.0 {
@@ -211,7 +200,7 @@ impl HostNet for HostDrqn {
     }
 
     fn n_actions(&self) -> usize {
-        self.head2.d_out
+        self.head.out.d_out
     }
 }
 

@@ -191,7 +191,8 @@ pub fn double_q_targets(
     rewards + dones.neg().add_scalar(1.0) * value.mul_scalar(gamma)
 }
 
-struct ParamList(Vec<(ParamId, usize)>);
+/// Every float parameter's id and rank, in visiting order.
+pub(crate) struct ParamList(pub(crate) Vec<(ParamId, usize)>);
 
 impl ModuleVisitor for ParamList {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {

@@ -2,7 +2,7 @@
 
 use super::HostNet;
 use super::attn16;
-use super::host::{EmbeddingCache, GradList, HostEmbedding, HostLinear, HostParam, LinearGrad};
+use super::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostLinear, HostParam};
 use super::kernels::{
     Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
     relu_mask, relu_masked, relu_masked_bias,
@@ -35,10 +35,10 @@ impl HostNorm {
         layer_norm(x, res, &self.gamma.value, beta, LN_EPS, keep)
     }
 
-    /// `dx` as a new buffer.
-    fn backward(&self, dy: &[f32], c: &NormCache, g: &mut NormGrad) -> Buf {
+    /// `dx` as a new buffer; the parameter gradients go to `list`.
+    fn backward(&self, dy: &[f32], c: &NormCache, list: &mut GradList) -> Buf {
         let mut dx = Buf::scratch(dy.len());
-        self.backward_into(dy, c, g, &mut dx, false);
+        self.backward_into(dy, c, &mut dx, false, list);
         dx
     }
 
@@ -47,31 +47,16 @@ impl HostNorm {
         &self,
         dy: &[f32],
         c: &NormCache,
-        g: &mut NormGrad,
         dx: &mut [f32],
         accumulate: bool,
+        list: &mut GradList,
     ) {
+        let mut dgamma = vec![0.0; self.gamma.value.len()];
+        let mut dbeta = self.beta.as_ref().map(|b| vec![0.0; b.value.len()]);
         let gamma = &self.gamma.value;
-        layer_norm_backward(dy, c, gamma, &mut g.gamma, g.beta.as_deref_mut(), dx, accumulate);
-    }
-
-    fn grad(&self) -> NormGrad {
-        NormGrad {
-            gamma: vec![0.0; self.gamma.value.len()],
-            beta: self.beta.as_ref().map(|b| vec![0.0; b.value.len()]),
-        }
-    }
-}
-
-struct NormGrad {
-    gamma: Vec<f32>,
-    beta: Option<Vec<f32>>,
-}
-
-impl NormGrad {
-    fn push(self, w: &HostNorm, list: &mut GradList) {
-        list.push(&w.gamma, self.gamma);
-        if let (Some(p), Some(g)) = (&w.beta, self.beta) {
+        layer_norm_backward(dy, c, gamma, &mut dgamma, dbeta.as_deref_mut(), dx, accumulate);
+        list.push(&self.gamma, dgamma);
+        if let (Some(p), Some(g)) = (&self.beta, dbeta) {
             list.push(p, g);
         }
     }
@@ -86,15 +71,6 @@ struct HostLayer {
     ffn2: HostLinear,
 }
 
-struct LayerGrad {
-    in_proj: LinearGrad,
-    out_proj: LinearGrad,
-    norm1: NormGrad,
-    norm2: NormGrad,
-    ffn1: LinearGrad,
-    ffn2: LinearGrad,
-}
-
 /// A DTQN's parameters copied to the host, in burn's layouts.
 pub(crate) struct HostDtqn {
     embedding: HostEmbedding,
@@ -102,8 +78,7 @@ pub(crate) struct HostDtqn {
     position: Option<(HostParam, bool)>,
     layers: Vec<HostLayer>,
     norm: HostNorm,
-    head1: HostLinear,
-    head2: HostLinear,
+    head: HostHead,
     heads: usize,
     order: LayerOrder,
     d: usize,
@@ -179,8 +154,7 @@ impl HostDtqn {
             n_actions: net.n_actions,
             layers,
             norm: HostNorm::new(&net.norm),
-            head1: HostLinear::new(&net.head1),
-            head2: HostLinear::new(&net.head2),
+            head: HostHead::new(&net.head1, &net.head2),
         })
     }
 
@@ -205,8 +179,7 @@ impl HostDtqn {
             x = y;
         }
         let (z, ln_f) = self.norm.forward(&x, keep);
-        let g = self.head1.forward_act(&z, true);
-        let q = self.head2.forward(&g);
+        let (g, q) = self.head.forward(&z);
         debug_assert_eq!(q.len(), n * self.n_actions);
         (q, Cache { embedding, layers, ln_f, z, g })
     }
@@ -338,34 +311,10 @@ impl HostDtqn {
         let d = self.d;
         let n = b * l;
         let mut list = GradList::default();
-        let mut head2 = self.head2.grad();
-        let mut dg = Buf::scratch(n * d);
-        self.head2.backward(&cache.g, dq, &mut head2, Some((&mut dg, false)));
-        self.head2.push(head2, &mut list);
-        relu_mask(&mut dg, &cache.g);
-        let mut head1 = self.head1.grad();
-        let mut dz = Buf::scratch(n * d);
-        self.head1.backward(&cache.z, &dg, &mut head1, Some((&mut dz, false)));
-        self.head1.push(head1, &mut list);
-        let mut norm = self.norm.grad();
-        let mut dx = self.norm.backward(&dz, &cache.ln_f, &mut norm);
-        norm.push(&self.norm, &mut list);
+        let dz = self.head.backward(&cache.z, &cache.g, dq, &mut list);
+        let mut dx = self.norm.backward(&dz, &cache.ln_f, &mut list);
         for (w, c) in self.layers.iter().zip(&cache.layers).rev() {
-            let mut g = LayerGrad {
-                in_proj: w.in_proj.grad(),
-                out_proj: w.out_proj.grad(),
-                norm1: w.norm1.grad(),
-                norm2: w.norm2.grad(),
-                ffn1: w.ffn1.grad(),
-                ffn2: w.ffn2.grad(),
-            };
-            dx = self.layer_backward(w, c, dx, &mut g, b, l);
-            w.in_proj.push(g.in_proj, &mut list);
-            w.out_proj.push(g.out_proj, &mut list);
-            g.norm1.push(&w.norm1, &mut list);
-            g.norm2.push(&w.norm2, &mut list);
-            w.ffn1.push(g.ffn1, &mut list);
-            w.ffn2.push(g.ffn2, &mut list);
+            dx = self.layer_backward(w, c, dx, &mut list, b, l);
         }
         if let Some((table, true)) = &self.position {
             let mut g = vec![0.0; table.value.len()];
@@ -387,48 +336,48 @@ impl HostDtqn {
         w: &HostLayer,
         c: &LayerCache,
         dy: Buf,
-        g: &mut LayerGrad,
+        list: &mut GradList,
         b: usize,
         l: usize,
     ) -> Buf {
         match self.order {
             LayerOrder::PostNorm => {
                 // x2 = LN2(x1 + relu(f)), f = ffn2(relu(ffn1(x1))), x1 = LN1(x + relu(ao)).
-                let du2 = w.norm2.backward(&dy, &c.ln2, &mut g.norm2);
+                let du2 = w.norm2.backward(&dy, &c.ln2, list);
                 let df = relu_masked_bias(&du2, &c.f, &w.ffn2.bias_or_zero());
                 let mut dh1 = Buf::scratch(df.len() * 4);
-                w.ffn2.backward(&c.h1, &df, &mut g.ffn2, Some((&mut dh1, false)));
+                w.ffn2.backward(&c.h1, &df, Some((&mut dh1, false)), list);
                 relu_mask(&mut dh1, &c.h1);
                 let mut dx1 = du2;
-                w.ffn1.backward(&c.ffn_in, &dh1, &mut g.ffn1, Some((&mut dx1, true)));
-                let du1 = w.norm1.backward(&dx1, &c.ln1, &mut g.norm1);
+                w.ffn1.backward(&c.ffn_in, &dh1, Some((&mut dx1, true)), list);
+                let du1 = w.norm1.backward(&dx1, &c.ln1, list);
                 let dao = relu_masked_bias(&du1, &c.ao, &w.out_proj.bias_or_zero());
                 let mut dctx = Buf::scratch(dao.len());
-                w.out_proj.backward(&c.ctx, &dao, &mut g.out_proj, Some((&mut dctx, false)));
+                w.out_proj.backward(&c.ctx, &dao, Some((&mut dctx, false)), list);
                 let dqkv = self.attention_backward(&c.qkv, &c.p, &dctx, b, l);
                 let mut dx = du1;
-                w.in_proj.backward(&c.x, &dqkv, &mut g.in_proj, Some((&mut dx, true)));
+                w.in_proj.backward(&c.x, &dqkv, Some((&mut dx, true)), list);
                 dx
             }
             LayerOrder::IdentityMap => {
                 // x2 = x1 + relu(f(LN2(x1))), x1 = x + relu(ao(LN1(x))).
                 let df = relu_masked(&dy, &c.f);
                 let mut dh1 = Buf::scratch(df.len() * 4);
-                w.ffn2.backward(&c.h1, &df, &mut g.ffn2, Some((&mut dh1, false)));
+                w.ffn2.backward(&c.h1, &df, Some((&mut dh1, false)), list);
                 relu_mask(&mut dh1, &c.h1);
                 let mut dn2 = Buf::scratch(dy.len());
-                w.ffn1.backward(&c.ffn_in, &dh1, &mut g.ffn1, Some((&mut dn2, false)));
+                w.ffn1.backward(&c.ffn_in, &dh1, Some((&mut dn2, false)), list);
                 let mut dx1 = dy;
-                w.norm2.backward_into(&dn2, &c.ln2, &mut g.norm2, &mut dx1, true);
+                w.norm2.backward_into(&dn2, &c.ln2, &mut dx1, true, list);
                 let dao = relu_masked(&dx1, &c.ao);
                 let mut dctx = Buf::scratch(dao.len());
-                w.out_proj.backward(&c.ctx, &dao, &mut g.out_proj, Some((&mut dctx, false)));
+                w.out_proj.backward(&c.ctx, &dao, Some((&mut dctx, false)), list);
                 let dqkv = self.attention_backward(&c.qkv, &c.p, &dctx, b, l);
                 let mut dn1 = Buf::scratch(dx1.len());
                 let n1 = c.n1.as_ref().expect("identity-map cache");
-                w.in_proj.backward(n1, &dqkv, &mut g.in_proj, Some((&mut dn1, false)));
+                w.in_proj.backward(n1, &dqkv, Some((&mut dn1, false)), list);
                 let mut dx = dx1;
-                w.norm1.backward_into(&dn1, &c.ln1, &mut g.norm1, &mut dx, true);
+                w.norm1.backward_into(&dn1, &c.ln1, &mut dx, true, list);
                 dx
             }
         }

@@ -1,6 +1,6 @@
 //! Host copies of burn parameters and layers, and the gradient list handed back to burn.
 
-use super::kernels::{Buf, linear, linear_backward};
+use super::kernels::{Buf, linear, linear_backward, relu_mask};
 use crate::embedding::ObservationEmbedding;
 use burn::module::{Param, ParamId};
 use burn::nn::Linear;
@@ -35,14 +35,6 @@ pub struct HostLinear {
     pub d_in: usize,
     /// Output width.
     pub d_out: usize,
-}
-
-/// Gradients of a [`HostLinear`].
-pub struct LinearGrad {
-    /// Of the weight.
-    pub w: Vec<f32>,
-    /// Of the bias.
-    pub b: Option<Vec<f32>>,
 }
 
 impl HostLinear {
@@ -81,33 +73,57 @@ impl HostLinear {
         linear(x, &self.w.value, b, self.d_in, self.d_out, relu)
     }
 
-    /// Writes the parameter gradients into `g`, and `dx` into (or, with its flag, adds it to)
-    /// the given buffer.
+    /// Adds the parameter gradients for `dy` (the output gradient of the rows `x`) to `list`,
+    /// and writes `dx` into (or, with its flag, adds it to) the given buffer.
     pub fn backward(
         &self,
         x: &[f32],
         dy: &[f32],
-        g: &mut LinearGrad,
         dx: Option<(&mut [f32], bool)>,
+        list: &mut GradList,
     ) {
-        let (w, b) = (&self.w.value, g.b.as_deref_mut());
-        linear_backward(x, dy, w, self.d_in, self.d_out, &mut g.w, b, dx);
-    }
-
-    /// Zeroed gradient buffers of this layer's shape.
-    pub fn grad(&self) -> LinearGrad {
-        LinearGrad {
-            w: vec![0.0; self.w.value.len()],
-            b: self.b.as_ref().map(|b| vec![0.0; b.value.len()]),
-        }
-    }
-
-    /// Adds `g` to `list` under this layer's parameter ids.
-    pub fn push(&self, g: LinearGrad, list: &mut GradList) {
-        list.push(&self.w, g.w);
-        if let (Some(p), Some(g)) = (&self.b, g.b) {
+        let mut dw = vec![0.0; self.w.value.len()];
+        let mut db = self.b.as_ref().map(|b| vec![0.0; b.value.len()]);
+        let (w, (d_in, d_out)) = (&self.w.value, (self.d_in, self.d_out));
+        linear_backward(x, dy, w, d_in, d_out, &mut dw, db.as_deref_mut(), dx);
+        list.push(&self.w, dw);
+        if let (Some(p), Some(g)) = (&self.b, db) {
             list.push(p, g);
         }
+    }
+}
+
+/// The `Linear → ReLU → Linear` head most networks end with, on the host.
+pub struct HostHead {
+    /// The hidden layer.
+    pub hidden: HostLinear,
+    /// The output layer (one value per action).
+    pub out: HostLinear,
+}
+
+impl HostHead {
+    /// Copies the two layers to the host.
+    pub fn new(hidden: &Linear, out: &Linear) -> Self {
+        Self { hidden: HostLinear::new(hidden), out: HostLinear::new(out) }
+    }
+
+    /// The hidden activations and the Q-values for rows `x`.
+    pub fn forward(&self, x: &[f32]) -> (Buf, Buf) {
+        let hid = self.hidden.forward_act(x, true);
+        let q = self.out.forward(&hid);
+        (hid, q)
+    }
+
+    /// Adds both layers' gradients for `dq` to `list` and returns the input gradient, given
+    /// the forward's input `x` and hidden activations `hid` (the first `dq` rows are used).
+    pub fn backward(&self, x: &[f32], hid: &[f32], dq: &[f32], list: &mut GradList) -> Buf {
+        let rows = dq.len() / self.out.d_out;
+        let mut dhid = Buf::scratch(rows * self.hidden.d_out);
+        self.out.backward(hid, dq, Some((&mut dhid, false)), list);
+        relu_mask(&mut dhid, hid);
+        let mut dx = Buf::scratch(rows * self.hidden.d_in);
+        self.hidden.backward(x, &dhid, Some((&mut dx, false)), list);
+        dx
     }
 }
 
@@ -222,10 +238,8 @@ impl HostEmbedding {
     pub fn backward(&self, cache: &EmbeddingCache, dx: &[f32], rows: usize, list: &mut GradList) {
         match self {
             Self::Discrete { table, per, proj } => {
-                let mut g = proj.grad();
                 let mut de = Buf::scratch(rows * cache.width);
-                proj.backward(&cache.input, dx, &mut g, Some((&mut de, false)));
-                proj.push(g, list);
+                proj.backward(&cache.input, dx, Some((&mut de, false)), list);
                 let mut tg = vec![0.0; table.value.len()];
                 for (r, &i) in cache.ids[..de.len() / per].iter().enumerate() {
                     let src = &de[r * per..(r + 1) * per];
@@ -236,9 +250,7 @@ impl HostEmbedding {
                 list.push(table, tg);
             }
             Self::Continuous(proj) => {
-                let mut g = proj.grad();
-                proj.backward(&cache.input, dx, &mut g, None);
-                proj.push(g, list);
+                proj.backward(&cache.input, dx, None, list);
             }
         }
     }

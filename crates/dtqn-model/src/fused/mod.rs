@@ -17,8 +17,8 @@ pub mod kernels;
 pub(crate) mod dtqn;
 
 use crate::qnetwork::QNetwork;
-use crate::update::{LossPositions, TdBatch, UpdateConfig, UpdateStats, td_gradients};
-use burn::module::{ModuleVisitor, Param, ParamId};
+use crate::update::{LossPositions, ParamList, TdBatch, UpdateConfig, UpdateStats, td_gradients};
+use burn::module::ParamId;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor};
 
@@ -36,23 +36,20 @@ pub fn is_flex(device: &Device) -> bool {
 }
 
 /// A [`TdBatch`] on the host.
-pub struct HostBatch {
-    /// Windows.
-    pub b: usize,
-    /// Positions per window.
-    pub l: usize,
-    /// `[B, L, D]` observations.
-    pub obs: Vec<f32>,
-    /// `[B, L, D]` next observations.
-    pub next_obs: Vec<f32>,
-    /// `[B, L]` actions.
-    pub actions: Vec<usize>,
-    /// `[B, L]` rewards.
-    pub rewards: Vec<f32>,
-    /// `[B, L]` 1 where terminal or padding.
-    pub dones: Vec<f32>,
-    /// `[B, L]` 1 for real positions.
-    pub valid: Vec<f32>,
+struct HostBatch {
+    b: usize,
+    l: usize,
+    /// `[B, L, D]`.
+    obs: Vec<f32>,
+    /// `[B, L, D]`.
+    next_obs: Vec<f32>,
+    /// `[B, L]` from here on.
+    actions: Vec<usize>,
+    rewards: Vec<f32>,
+    /// 1 where terminal or padding.
+    dones: Vec<f32>,
+    /// 1 for real positions.
+    valid: Vec<f32>,
 }
 
 fn floats<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
@@ -61,7 +58,7 @@ fn floats<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
 
 impl HostBatch {
     /// Reads `batch` back from its device.
-    pub fn new(batch: &TdBatch) -> Self {
+    fn new(batch: &TdBatch) -> Self {
         let [b, l] = batch.rewards.dims();
         let actions = batch.actions.to_data().iter::<i64>().map(|a| a as usize).collect();
         Self {
@@ -80,7 +77,7 @@ impl HostBatch {
 /// The TD loss and its gradient with respect to the Q-values, from the three forwards' outputs
 /// (`[B·L, A]` each): double-DQN targets, the selected positions, the mean squared error.
 /// Returns `dQ` and the statistics (grad norm left at 0).
-pub fn td_loss(
+fn td_loss(
     q: &[f32],
     q_next_policy: &[f32],
     q_next_target: &[f32],
@@ -244,12 +241,6 @@ pub fn agreement<N: QNetwork>(
     batch: &TdBatch,
     config: &UpdateConfig,
 ) -> Option<Agreement> {
-    struct Ids(Vec<(ParamId, usize)>);
-    impl ModuleVisitor for Ids {
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            self.0.push((param.id, D));
-        }
-    }
     let fast = policy.fused_td_gradients(
         target,
         batch,
@@ -280,7 +271,7 @@ pub fn agreement<N: QNetwork>(
         };
         Some(data.try_to_vec::<f32>().expect("f32 gradient"))
     };
-    let mut ids = Ids(Vec::new());
+    let mut ids = ParamList(Vec::new());
     policy.visit(&mut ids);
     let (mut worst_gradient, mut compared) = (0.0f64, 0);
     for (id, rank) in ids.0 {
