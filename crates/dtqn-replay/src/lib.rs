@@ -12,6 +12,15 @@
 //! * padded slots hold the padding observation, reward 0, done = true and the episode's one
 //!   random padding action;
 //! * `done` is the environment's termination (a time-limit truncation is stored as not done).
+//!
+//! Because each window ends at its step, an episode's last transition is in one window while a
+//! transition `k` or more steps before the end is in `k`. With [`ReplayBuffer::with_tail_windows`]
+//! the buffer also offers, for every ended episode, the `k − 1` windows that slide on past its
+//! end (`[o_{T−k+1+j} … o_{T−1}, PAD …]` for `j = 1 … k − 1`, left-aligned, clipped at the
+//! episode's start), so that every transition is in exactly `k` windows. Off by default: the
+//! reference has no such windows.
+
+use std::collections::VecDeque;
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -98,6 +107,10 @@ pub struct ReplayBuffer {
     pushed: u64,
     /// Step index of the next push within the current episode, with its padding action.
     current: Option<(u32, u32)>,
+    /// Whether the windows sliding past each episode's end are sampled too.
+    tail_windows: bool,
+    /// With tail windows: the push index of the last step of every ended episode still held.
+    ends: VecDeque<u64>,
 }
 
 impl ReplayBuffer {
@@ -131,7 +144,26 @@ impl ReplayBuffer {
             pad_action: vec![0; slots],
             pushed: 0,
             current: None,
+            tail_windows: false,
+            ends: VecDeque::new(),
         })
+    }
+
+    /// Also samples the `k − 1` windows that slide past the end of every ended episode (see the
+    /// crate documentation). An episode counts as ended at the next [`ReplayBuffer::begin_episode`].
+    pub fn with_tail_windows(mut self, on: bool) -> Self {
+        self.tail_windows = on;
+        self
+    }
+
+    /// Whether tail windows are sampled.
+    pub fn tail_windows(&self) -> bool {
+        self.tail_windows
+    }
+
+    /// Steps whose regular window (the one ending at that step) can be sampled.
+    fn steps_held(&self) -> usize {
+        self.pushed.min(self.capacity as u64) as usize
     }
 
     /// Window length `k`.
@@ -144,9 +176,10 @@ impl ReplayBuffer {
         self.obs_dim
     }
 
-    /// Number of windows that can be sampled (one per stored step, at most `capacity`).
+    /// Number of windows that can be sampled: one per stored step (at most `capacity`), plus
+    /// `k − 1` per ended episode with tail windows.
     pub fn len(&self) -> usize {
-        self.pushed.min(self.capacity as u64) as usize
+        self.steps_held() + self.ends.len() * (self.context_len - 1)
     }
 
     /// Whether nothing has been stored.
@@ -161,11 +194,18 @@ impl ReplayBuffer {
 
     /// Bytes held by the storage vectors.
     pub fn memory_bytes(&self) -> usize {
-        self.obs.len() * 4 * 2 + self.slots * (4 + 4 + 1 + 4 + 4)
+        self.obs.len() * 4 * 2 + self.slots * (4 + 4 + 1 + 4 + 4) + self.ends.capacity() * 8
     }
 
-    /// Starts an episode whose padded slots will carry `pad_action`.
+    /// Starts an episode whose padded slots will carry `pad_action` (and, with tail windows,
+    /// marks the previous one as ended).
     pub fn begin_episode(&mut self, pad_action: u32) {
+        if self.tail_windows
+            && self.context_len > 1
+            && matches!(self.current, Some((t, _)) if t > 0)
+        {
+            self.ends.push_back(self.pushed - 1);
+        }
         self.current = Some((0, pad_action));
     }
 
@@ -196,18 +236,31 @@ impl ReplayBuffer {
         self.pad_action[slot] = pad;
         self.pushed += 1;
         self.current = Some((t + 1, pad));
+        let oldest = self.pushed - self.steps_held() as u64;
+        while self.ends.front().is_some_and(|&g| g < oldest) {
+            self.ends.pop_front();
+        }
         Ok(())
     }
 
     /// Appends window `index` (0 = oldest sampleable) to `batch`.
     fn append_window(&self, index: usize, batch: &mut SequenceBatch) {
         let (k, d) = (self.context_len, self.obs_dim);
-        let newest = self.pushed - self.len() as u64 + index as u64;
         let slot_of = |g: u64| (g % self.slots as u64) as usize;
-        let last = slot_of(newest);
-        let real = (self.step_in_episode[last] as usize + 1).min(k);
+        let held = self.steps_held();
+        // `last`: push index of the window's newest real step; `real`: its number of real steps.
+        let (last, real) = if index < held {
+            let last = self.pushed - held as u64 + index as u64;
+            (last, (self.step_in_episode[slot_of(last)] as usize + 1).min(k))
+        } else {
+            let (e, j) = ((index - held) / (k - 1), (index - held) % (k - 1) + 1);
+            let end = self.ends[e];
+            let in_episode = self.step_in_episode[slot_of(end)] as usize + 1;
+            (end, in_episode.min(k - j))
+        };
+        let last_slot = slot_of(last);
         for pos in 0..real {
-            let s = slot_of(newest - (real - 1 - pos) as u64);
+            let s = slot_of(last - (real - 1 - pos) as u64);
             batch.obs.extend_from_slice(&self.obs[s * d..(s + 1) * d]);
             batch.next_obs.extend_from_slice(&self.next_obs[s * d..(s + 1) * d]);
             batch.actions.push(i64::from(self.action[s]));
@@ -218,7 +271,7 @@ impl ReplayBuffer {
         for _ in real..k {
             batch.obs.extend_from_slice(&self.pad_obs);
             batch.next_obs.extend_from_slice(&self.pad_obs);
-            batch.actions.push(i64::from(self.pad_action[last]));
+            batch.actions.push(i64::from(self.pad_action[last_slot]));
             batch.rewards.push(0.0);
             batch.dones.push(1.0);
             batch.valid.push(false);

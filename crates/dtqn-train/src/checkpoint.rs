@@ -1,6 +1,6 @@
 //! Checkpoint files: everything a run needs to continue exactly where it stopped.
 //!
-//! Layout: the 8-byte magic `DTQNCKP1`, a little-endian CRC-32 of the payload, then the payload
+//! Layout: the 8-byte magic `DTQNCKP2`, a little-endian CRC-32 of the payload, then the payload
 //! (postcard). Writes go to a temporary file that is synced and renamed over the old checkpoint,
 //! so a kill at any moment leaves either the old or the new checkpoint, never a torn one.
 
@@ -13,7 +13,9 @@ use std::path::Path;
 
 use crate::schedule::Epsilon;
 
-const MAGIC: &[u8; 8] = b"DTQNCKP1";
+const MAGIC: &[u8; 8] = b"DTQNCKP2";
+/// The previous format (before the replay buffer's tail windows), refused with a clear message.
+const OLD_MAGIC: &[u8; 8] = b"DTQNCKP1";
 
 /// The in-progress training episode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -94,6 +96,13 @@ fn write_framed(path: &Path, magic: &[u8; 8], payload: &[u8]) -> anyhow::Result<
 fn read_framed(path: &Path) -> anyhow::Result<([u8; 8], Vec<u8>)> {
     let bytes =
         std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
+    if bytes.len() >= 8 && &bytes[..8] == OLD_MAGIC {
+        bail!(
+            "{} was written by an older dtqn (checkpoint format 1) and cannot be read by this \
+             version; start the run again",
+            path.display()
+        );
+    }
     if bytes.len() < 12 || (&bytes[..8] != MAGIC && &bytes[..8] != POLICY_MAGIC) {
         bail!("{} is not a dtqn checkpoint", path.display());
     }

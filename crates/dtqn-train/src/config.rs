@@ -90,6 +90,10 @@ pub struct TrainConfig {
     pub intermediate_q: bool,
     /// Exclude padded positions from the loss (the reference includes them with target 0).
     pub mask_padding: bool,
+    /// Also sample the `k − 1` windows that slide past each ended episode's end, so that an
+    /// episode's last transitions are in as many windows (`k`) as its middle ones; the
+    /// reference's one window per step puts the final (rewarding) transition in only one.
+    pub tail_windows: bool,
     /// On burn-flex, compute the loss gradients with the network's fused CPU passes where it
     /// has them (DTQN with residual combine and no dropout): the same math as autodiff, faster.
     /// `false` always uses burn's autodiff.
@@ -110,6 +114,7 @@ impl Default for TrainConfig {
             target_update_period: 10_000,
             intermediate_q: true,
             mask_padding: false,
+            tail_windows: false,
             fused_cpu_update: true,
         }
     }
@@ -134,6 +139,11 @@ impl ExplorationConfig {
     /// A truly linear schedule from `start` to `end` over `duration` steps.
     pub fn linear(start: f64, end: f64, duration: u64) -> Self {
         Self { schedule: ScheduleKind::Linear, start, end, duration: Some(duration) }
+    }
+
+    /// ε fixed at `eps` for the whole run.
+    pub fn constant(eps: f64) -> Self {
+        Self::linear(eps, eps, 1)
     }
 }
 
@@ -270,23 +280,27 @@ fn demo() -> RunConfig {
     c
 }
 
-/// HeavenHell, small and fast: d_model 32, one layer, 5,000 prefill steps, a 50-step time limit
-/// equal to the context (every window then holds its whole episode), γ 0.9 (wider action gaps in
-/// this navigation domain), target copy every 1,000 steps, ε linear 1 → 0.1 over 40,000 steps.
-/// See docs/BENCHMARKS.md for what it reaches and what else was tried.
+/// HeavenHell, small and fast: d_model 16, one layer, one head, batch 64, γ 0.95, target copy
+/// every 2,000 steps, a 200-step time limit (evaluation capped there too), 100,000 random
+/// prefill steps, a uniformly random behaviour policy throughout (ε = 1; Q-learning is
+/// off-policy and evaluation is greedy), and tail windows, so the rewarding last transition of
+/// each episode is in as many windows as every other one. 300,000 steps, about 20 minutes on a
+/// 2-core CPU. See docs/BENCHMARKS.md for its curve and what else was tried.
 fn smoke_heavenhell() -> RunConfig {
     let mut c = paper_config("heavenhell").expect("registered");
-    c.steps = 100_000;
-    c.env.time_limit = Some(50);
-    c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..DtqnConfig::default() };
-    c.train.prefill_steps = 5_000;
+    c.steps = 300_000;
+    c.env.time_limit = Some(200);
+    c.network = DtqnConfig { d_model: 16, n_heads: 1, n_layers: 1, ..DtqnConfig::default() };
+    c.train.prefill_steps = 100_000;
+    c.train.batch_size = 64;
     c.train.context_len = 50;
-    c.train.buffer_capacity = 100_000;
-    c.train.lr = 1e-3;
-    c.train.gamma = 0.9;
-    c.train.target_update_period = 1_000;
-    c.exploration = ExplorationConfig::linear(1.0, 0.1, 40_000);
-    c.eval.period = 1_000;
+    c.train.buffer_capacity = 500_000;
+    c.train.lr = 3e-4;
+    c.train.gamma = 0.95;
+    c.train.target_update_period = 2_000;
+    c.train.tail_windows = true;
+    c.exploration = ExplorationConfig::constant(1.0);
+    c.eval.period = 5_000;
     c
 }
 
@@ -313,7 +327,7 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "smoke-heavenhell",
-        description: "small, fast DTQN on HeavenHell (100k steps, ~30 min on a 2-core CPU; see docs/BENCHMARKS.md)",
+        description: "small, fast DTQN on HeavenHell (300k steps, ~20 min on a 2-core CPU; see docs/BENCHMARKS.md)",
         build: smoke_heavenhell,
     },
     Preset {

@@ -432,7 +432,8 @@ impl<N: QNetwork> Loop<N> {
         Ok(Loop {
             out: out.to_path_buf(),
             device: device.clone(),
-            replay: ReplayBuffer::new(cfg.train.buffer_capacity, cfg.train.context_len, pad)?,
+            replay: ReplayBuffer::new(cfg.train.buffer_capacity, cfg.train.context_len, pad)?
+                .with_tail_windows(cfg.train.tail_windows),
             obs_dim: spec.obs_dim,
             n_actions: spec.n_actions,
             policy,

@@ -29,19 +29,21 @@ fn same_seed_same_results_other_seed_other_results() {
 }
 
 /// Also for the recurrent networks, whose acting state (LSTM state, previous action) is part of
-/// the checkpoint.
+/// the checkpoint, and with tail windows, whose list of episode ends is part of the buffer.
 #[test]
 fn resumed_run_equals_uninterrupted_run_in_process() {
     use dtqn_train::config::ModelKind;
     for model in [ModelKind::Dtqn, ModelKind::Drqn, ModelKind::Adrqn] {
-        resume_equals_uninterrupted(model);
+        resume_equals_uninterrupted(model, false);
     }
+    resume_equals_uninterrupted(ModelKind::Dtqn, true);
 }
 
-fn resume_equals_uninterrupted(model: dtqn_train::config::ModelKind) {
+fn resume_equals_uninterrupted(model: dtqn_train::config::ModelKind, tail_windows: bool) {
     let (full, part) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let mut cfg = common::tiny(1_000);
     cfg.model = model;
+    cfg.train.tail_windows = tail_windows;
     // Evaluations at steps 0, 203, 406, …; checkpoints after every second one (203, 609). The
     // corridor's episodes last 5 steps and prefill is 500, so step 203 ends mid-episode: the
     // checkpoint must carry the open episode's acting state.
@@ -56,6 +58,7 @@ fn resume_equals_uninterrupted(model: dtqn_train::config::ModelKind) {
     assert_eq!(rows.lines().count(), 4, "header + steps 0, 203, 406");
     let snap = dtqn_train::checkpoint::load(&part.path().join("checkpoint.bin")).unwrap();
     assert_eq!(snap.step_done, 203);
+    assert_eq!(snap.replay.tail_windows(), tail_windows);
     assert!(snap.episode.t > 0, "the checkpoint falls inside an episode");
     if model != dtqn_train::config::ModelKind::Dtqn {
         let state: dtqn_baselines::RecurrentState =
