@@ -284,7 +284,7 @@ fn demo() -> RunConfig {
 /// every 2,000 steps, a 200-step time limit (evaluation capped there too), 100,000 random
 /// prefill steps, a uniformly random behaviour policy throughout (ε = 1; Q-learning is
 /// off-policy and evaluation is greedy), and tail windows, so the rewarding last transition of
-/// each episode is in as many windows as every other one. 300,000 steps, about 20 minutes on a
+/// each episode is in as many windows as every other one. 300,000 steps, about 25 minutes on a
 /// 2-core CPU. See docs/BENCHMARKS.md for its curve and what else was tried.
 fn smoke_heavenhell() -> RunConfig {
     let mut c = paper_config("heavenhell").expect("registered");
@@ -327,7 +327,7 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "smoke-heavenhell",
-        description: "small, fast DTQN on HeavenHell (300k steps, ~20 min on a 2-core CPU; see docs/BENCHMARKS.md)",
+        description: "small, fast DTQN on HeavenHell (300k steps, ~25 min on a 2-core CPU; see docs/BENCHMARKS.md)",
         build: smoke_heavenhell,
     },
     Preset {
