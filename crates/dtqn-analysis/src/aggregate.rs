@@ -88,6 +88,37 @@ pub fn final_success(run: &[EvalRecord]) -> f64 {
     tail.iter().sum::<f64>() / tail.len().max(1) as f64
 }
 
+/// Landmarks of one run's curve, for comparing two implementations on the same configuration.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Milestones {
+    /// Evaluations in the run.
+    pub evaluations: usize,
+    /// Step of the last evaluation.
+    pub last_step: u64,
+    /// First step at which the running mean of the success rate reached 0.25.
+    pub first_mean_025: Option<u64>,
+    /// First step at which it reached 0.5.
+    pub first_mean_05: Option<u64>,
+    /// Fraction of evaluations whose mean episode length is at the cap (every episode capped).
+    pub capped_fraction: f64,
+    /// The running mean at the last evaluation.
+    pub final_mean: f64,
+}
+
+/// The [`Milestones`] of `run`, with `cap` the evaluation episodes' step cap.
+pub fn milestones(run: &[EvalRecord], cap: f64) -> Milestones {
+    let first = |x: f64| run.iter().find(|r| r.mean_success_rate >= x).map(|r| r.step);
+    let capped = run.iter().filter(|r| r.episode_length >= cap).count();
+    Milestones {
+        evaluations: run.len(),
+        last_step: run.last().map_or(0, |r| r.step),
+        first_mean_025: first(0.25),
+        first_mean_05: first(0.5),
+        capped_fraction: capped as f64 / run.len().max(1) as f64,
+        final_mean: run.last().map_or(f64::NAN, |r| r.mean_success_rate),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -116,6 +147,22 @@ mod tests {
         // sd of {0.5, 0.7} = 0.1414…, / √2 = 0.1
         assert!((agg[1].stderr - 0.1).abs() < 1e-12, "{}", agg[1].stderr);
         assert_eq!(mean_stderr(&[3.0]), (3.0, 0.0));
+    }
+
+    #[test]
+    fn milestones_find_the_first_crossings_and_the_capped_evaluations() {
+        let mut run: Vec<EvalRecord> = [0.0, 0.1, 0.3, 0.2, 0.6, 0.4]
+            .iter()
+            .enumerate()
+            .map(|(i, &s)| rec(i as u64 * 10, s))
+            .collect();
+        run[0].episode_length = 100.0;
+        run[3].episode_length = 100.0;
+        let m = milestones(&run, 100.0);
+        assert_eq!((m.first_mean_025, m.first_mean_05), (Some(20), Some(40)));
+        assert!((m.capped_fraction - 2.0 / 6.0).abs() < 1e-12);
+        assert_eq!((m.final_mean, m.last_step, m.evaluations), (0.4, 50, 6));
+        assert_eq!(milestones(&run[..2], 100.0).first_mean_025, None);
     }
 
     #[test]

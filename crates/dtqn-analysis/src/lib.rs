@@ -13,5 +13,9 @@ pub mod plot;
 pub mod schema;
 pub mod table;
 
-pub use aggregate::{AggPoint, Metric, aggregate, final_success, mean_stderr};
-pub use schema::{EvalRecord, LossRecord, RunningMean, read_csv, truncate_csv_after_step};
+pub use aggregate::{
+    AggPoint, Metric, Milestones, aggregate, final_success, mean_stderr, milestones,
+};
+pub use schema::{
+    EvalRecord, LossRecord, RunningMean, read_csv, read_reference_results, truncate_csv_after_step,
+};

@@ -30,12 +30,13 @@ pub struct EvalRecord {
     pub mean_episode_length: f64,
 }
 
-/// Training statistics averaged over one evaluation period: a row of `losses.csv`.
+/// Training statistics at one evaluation, each the mean over the last (up to) 100 updates as the
+/// reference logs them: a row of `losses.csv`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LossRecord {
-    /// Step of the evaluation that closed the period.
+    /// Step of the evaluation.
     pub step: u64,
-    /// Number of updates averaged.
+    /// Number of updates averaged (`eval.loss_window`, fewer early in the run).
     pub updates: u64,
     /// Mean squared TD error.
     pub td_error: f64,
@@ -53,6 +54,48 @@ pub struct LossRecord {
     pub target_mean: f64,
     /// Min target.
     pub target_min: f64,
+}
+
+/// A row of the reference implementation's own `results.csv` (columns `Step,Success Rate,Return,
+/// Episode Length,Hours,Mean Success Rate,Mean Return,Mean Episode Length`). Its `Step` is the
+/// number of gradient steps done (1, 1001, …), one more than our `step` (the loop index).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+struct ReferenceEvalRow {
+    #[serde(rename = "Step")]
+    step: u64,
+    #[serde(rename = "Success Rate")]
+    success_rate: f64,
+    #[serde(rename = "Return")]
+    episode_return: f64,
+    #[serde(rename = "Episode Length")]
+    episode_length: f64,
+    #[serde(rename = "Hours")]
+    hours: f64,
+    #[serde(rename = "Mean Success Rate")]
+    mean_success_rate: f64,
+    #[serde(rename = "Mean Return")]
+    mean_return: f64,
+    #[serde(rename = "Mean Episode Length")]
+    mean_episode_length: f64,
+}
+
+/// Reads the reference implementation's `results.csv` as [`EvalRecord`]s, its `Step` kept as it
+/// is (gradient steps done).
+pub fn read_reference_results(path: &Path) -> Result<Vec<EvalRecord>, SchemaError> {
+    let rows: Vec<ReferenceEvalRow> = read_csv(path)?;
+    Ok(rows
+        .into_iter()
+        .map(|r| EvalRecord {
+            step: r.step,
+            success_rate: r.success_rate,
+            episode_return: r.episode_return,
+            episode_length: r.episode_length,
+            hours: r.hours,
+            mean_success_rate: r.mean_success_rate,
+            mean_return: r.mean_return,
+            mean_episode_length: r.mean_episode_length,
+        })
+        .collect())
 }
 
 /// A running mean over the last `window` values (the reference's ring buffer of 10).
@@ -75,6 +118,16 @@ impl RunningMean {
         }
         self.values.push_back(x);
         self.mean()
+    }
+
+    /// Values in the mean (at most `window`).
+    pub fn len(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Whether no value has been pushed.
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
     }
 
     /// The current mean (0 when empty).
@@ -148,6 +201,29 @@ pub fn truncate_csv_after_step(path: &Path, step: u64) -> Result<(), SchemaError
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn reference_results_are_read_by_their_column_names() {
+        let dir = std::env::temp_dir().join(format!("dtqn-ref-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("r.csv");
+        std::fs::write(
+            &p,
+            "Step,Success Rate,Return,Episode Length,Hours,Mean Success Rate,Mean Return,Mean Episode Length\n\
+             1,0.0,0.0,5000.0,0.01,0.0,0.0,5000.0\n1001,0.1,-0.8,31.0,0.02,0.05,-0.4,2515.5\n",
+        )
+        .unwrap();
+        let rows = read_reference_results(&p).unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(
+            (rows[1].step, rows[1].success_rate, rows[1].mean_episode_length),
+            (1001, 0.1, 2515.5)
+        );
+        // Our own results.csv is not a reference file.
+        std::fs::write(&p, "step,success_rate\n0,1.0\n").unwrap();
+        assert!(read_reference_results(&p).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn running_mean_keeps_the_last_window() {

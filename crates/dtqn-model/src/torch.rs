@@ -85,6 +85,19 @@ impl StateDict {
         Self { tensors: tensors.into_iter().map(|(n, s, v)| (n, (s, v))).collect() }
     }
 
+    /// This state dict with every value set to `fill`, then the tensors of `over` put in
+    /// (replacing those of the same name): e.g. gradients laid over a policy's `state_dict`, so
+    /// that loading it marks the tensors without a gradient with `fill`.
+    pub fn overlaid(&self, over: &StateDict, fill: f32) -> Self {
+        let mut tensors: HashMap<String, (Vec<usize>, Vec<f32>)> = self
+            .tensors
+            .iter()
+            .map(|(n, (shape, v))| (n.clone(), (shape.clone(), vec![fill; v.len()])))
+            .collect();
+        tensors.extend(over.tensors.iter().map(|(n, t)| (n.clone(), t.clone())));
+        Self { tensors }
+    }
+
     /// Whether `name` is present.
     pub fn contains(&self, name: &str) -> bool {
         self.tensors.contains_key(name)

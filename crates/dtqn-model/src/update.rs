@@ -288,7 +288,9 @@ fn gather_actions(q: Tensor<3>, actions: Tensor<2, Int>) -> Tensor<2> {
 }
 
 /// One training update of `policy` (on an autodiff device) against `target`: the gradients of
-/// [`td_gradients`], then one optimizer step.
+/// [`td_gradients`], then one optimizer step. When the gradient norm is not finite the policy
+/// comes back unchanged (no step): the caller stops, as the reference's
+/// `clip_grad_norm_(..., error_if_nonfinite=True)` raises before its optimizer step.
 pub fn td_update<N: QNetwork>(
     policy: N,
     target: &N,
@@ -297,6 +299,9 @@ pub fn td_update<N: QNetwork>(
     config: &UpdateConfig,
 ) -> (N, UpdateStats) {
     let (grads, stats) = td_gradients(&policy, target, batch, config);
+    if !stats.grad_norm.is_finite() {
+        return (policy, stats);
+    }
     (optimizer.step(config.lr, policy, grads), stats)
 }
 

@@ -19,6 +19,11 @@
 //! end (`[o_{T−k+1+j} … o_{T−1}, PAD …]` for `j = 1 … k − 1`, left-aligned, clipped at the
 //! episode's start), so that every transition is in exactly `k` windows. Off by default: the
 //! reference has no such windows.
+//!
+//! The reference's random prefill loops write their windows differently from its training loop
+//! ([`WindowLayout`]): [`ReplayBuffer::set_layout`] says how the windows of the steps pushed next
+//! are laid out, and each stored step remembers its layout, so prefill windows keep theirs for
+//! as long as they are held.
 
 use std::collections::VecDeque;
 
@@ -45,6 +50,45 @@ pub enum ReplayError {
     /// `push` before `begin_episode`.
     #[error("push called before begin_episode")]
     NoEpisode,
+}
+
+/// How the window ending at a step is laid out (REFERENCE-BEHAVIOUR §4.3 and the reference's
+/// `prepopulate` loops). Below, `t` is the window's newest step within its episode, "the
+/// transition of step j" is `(a_j, r_j, done_j, o_{j+1})`, and a padded transition is (the
+/// episode's padding action, 0, done, the padding observation).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum WindowLayout {
+    /// The training loop's windows: position `i` holds `o_i` beside the transition of step `i`.
+    #[default]
+    Aligned,
+    /// `DtqnAgent.prepopulate` (DTQN, ATTN), which advances the episode step before writing:
+    /// while `t < k − 1`, position 0 holds `o_0` beside a padded transition, position
+    /// `1 ≤ i ≤ t` holds `o_i` beside the transition of step `i − 1`, position `t + 1` holds the
+    /// padding observation beside the transition of step `t`, and the rest is padding. From
+    /// `t = k − 1` on the windows are aligned.
+    ShiftedByOne,
+    /// `DrqnAgent.prepopulate` (DRQN, ADRQN, DARQN), which writes every transition at index 0:
+    /// the observations are the aligned window's, position 0 holds the transition of step `t`
+    /// and every other position a padded transition.
+    NewestFirst,
+}
+
+impl WindowLayout {
+    fn code(self) -> u8 {
+        match self {
+            Self::Aligned => 0,
+            Self::ShiftedByOne => 1,
+            Self::NewestFirst => 2,
+        }
+    }
+
+    fn from_code(c: u8) -> Self {
+        match c {
+            1 => Self::ShiftedByOne,
+            2 => Self::NewestFirst,
+            _ => Self::Aligned,
+        }
+    }
 }
 
 /// A batch of windows in row-major plain vectors.
@@ -111,6 +155,10 @@ pub struct ReplayBuffer {
     tail_windows: bool,
     /// With tail windows: the push index of the last step of every ended episode still held.
     ends: VecDeque<u64>,
+    /// Per slot: the [`WindowLayout`] code of the window ending at that step.
+    layout: Vec<u8>,
+    /// The layout of the steps pushed next.
+    next_layout: WindowLayout,
 }
 
 impl ReplayBuffer {
@@ -146,6 +194,8 @@ impl ReplayBuffer {
             current: None,
             tail_windows: false,
             ends: VecDeque::new(),
+            layout: vec![0; slots],
+            next_layout: WindowLayout::Aligned,
         })
     }
 
@@ -154,6 +204,17 @@ impl ReplayBuffer {
     pub fn with_tail_windows(mut self, on: bool) -> Self {
         self.tail_windows = on;
         self
+    }
+
+    /// Lays out the windows of the steps pushed from now on as `layout` (the windows of steps
+    /// already stored keep theirs). Tail windows are always aligned.
+    pub fn set_layout(&mut self, layout: WindowLayout) {
+        self.next_layout = layout;
+    }
+
+    /// The layout of the steps pushed next.
+    pub fn layout(&self) -> WindowLayout {
+        self.next_layout
     }
 
     /// Whether tail windows are sampled.
@@ -194,7 +255,7 @@ impl ReplayBuffer {
 
     /// Bytes held by the storage vectors.
     pub fn memory_bytes(&self) -> usize {
-        self.obs.len() * 4 * 2 + self.slots * (4 + 4 + 1 + 4 + 4) + self.ends.capacity() * 8
+        self.obs.len() * 4 * 2 + self.slots * (4 + 4 + 1 + 4 + 4 + 1) + self.ends.capacity() * 8
     }
 
     /// Starts an episode whose padded slots will carry `pad_action` (and, with tail windows,
@@ -234,6 +295,7 @@ impl ReplayBuffer {
         self.done[slot] = terminated;
         self.step_in_episode[slot] = t;
         self.pad_action[slot] = pad;
+        self.layout[slot] = self.next_layout.code();
         self.pushed += 1;
         self.current = Some((t + 1, pad));
         let oldest = self.pushed - self.steps_held() as u64;
@@ -259,22 +321,48 @@ impl ReplayBuffer {
             (end, in_episode.min(k - j))
         };
         let last_slot = slot_of(last);
-        for pos in 0..real {
-            let s = slot_of(last - (real - 1 - pos) as u64);
-            batch.obs.extend_from_slice(&self.obs[s * d..(s + 1) * d]);
-            batch.next_obs.extend_from_slice(&self.next_obs[s * d..(s + 1) * d]);
-            batch.actions.push(i64::from(self.action[s]));
-            batch.rewards.push(self.reward[s]);
-            batch.dones.push(if self.done[s] { 1.0 } else { 0.0 });
-            batch.valid.push(true);
-        }
-        for _ in real..k {
-            batch.obs.extend_from_slice(&self.pad_obs);
-            batch.next_obs.extend_from_slice(&self.pad_obs);
-            batch.actions.push(i64::from(self.pad_action[last_slot]));
-            batch.rewards.push(0.0);
-            batch.dones.push(1.0);
-            batch.valid.push(false);
+        let pad_action = i64::from(self.pad_action[last_slot]);
+        let layout = if index < held {
+            WindowLayout::from_code(self.layout[last_slot])
+        } else {
+            WindowLayout::Aligned
+        };
+        // The step at window position `pos` (for `pos < real`).
+        let slot_at = |pos: usize| slot_of(last - (real - 1 - pos) as u64);
+        let t = self.step_in_episode[last_slot] as usize;
+        // Which step's transition (if any) sits at each position.
+        let transition_at = |pos: usize| -> Option<usize> {
+            match layout {
+                WindowLayout::Aligned => (pos < real).then(|| slot_at(pos)),
+                WindowLayout::ShiftedByOne if t + 1 >= k => (pos < real).then(|| slot_at(pos)),
+                WindowLayout::ShiftedByOne => {
+                    (1..=real).contains(&pos).then(|| slot_of(last - (real - pos) as u64))
+                }
+                WindowLayout::NewestFirst => (pos == 0).then_some(last_slot),
+            }
+        };
+        for pos in 0..k {
+            if pos < real {
+                let s = slot_at(pos);
+                batch.obs.extend_from_slice(&self.obs[s * d..(s + 1) * d]);
+            } else {
+                batch.obs.extend_from_slice(&self.pad_obs);
+            }
+            match transition_at(pos) {
+                Some(s) => {
+                    batch.next_obs.extend_from_slice(&self.next_obs[s * d..(s + 1) * d]);
+                    batch.actions.push(i64::from(self.action[s]));
+                    batch.rewards.push(self.reward[s]);
+                    batch.dones.push(if self.done[s] { 1.0 } else { 0.0 });
+                }
+                None => {
+                    batch.next_obs.extend_from_slice(&self.pad_obs);
+                    batch.actions.push(pad_action);
+                    batch.rewards.push(0.0);
+                    batch.dones.push(1.0);
+                }
+            }
+            batch.valid.push(pos < real);
         }
         batch.episode_lengths.push(real as u32);
     }

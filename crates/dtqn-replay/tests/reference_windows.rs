@@ -4,94 +4,9 @@
 use dtqn_replay::{ReplayBuffer, SequenceBatch};
 use proptest::prelude::*;
 
-/// One stored window in the reference's layout.
-#[derive(Clone, Debug, PartialEq)]
-struct RefWindow {
-    obs: Vec<f32>,
-    next_obs: Vec<f32>,
-    actions: Vec<i64>,
-    rewards: Vec<f32>,
-    dones: Vec<bool>,
-    episode_length: u32,
-}
+mod common;
 
-/// The reference agent's running arrays, written the naive way: fill, then shift-and-append.
-struct RefAgent {
-    k: usize,
-    d: usize,
-    pad: Vec<f32>,
-    obs: Vec<Vec<f32>>,
-    next_obs: Vec<Vec<f32>>,
-    action: Vec<i64>,
-    reward: Vec<f32>,
-    done: Vec<bool>,
-    t: usize,
-}
-
-impl RefAgent {
-    fn new(k: usize, pad: Vec<f32>) -> Self {
-        let d = pad.len();
-        Self {
-            k,
-            d,
-            pad,
-            obs: vec![],
-            next_obs: vec![],
-            action: vec![],
-            reward: vec![],
-            done: vec![],
-            t: 0,
-        }
-    }
-
-    fn start(&mut self, first: Vec<f32>, pad_action: i64) {
-        self.obs = vec![self.pad.clone(); self.k];
-        self.next_obs = vec![self.pad.clone(); self.k];
-        self.action = vec![pad_action; self.k];
-        self.reward = vec![0.0; self.k];
-        self.done = vec![true; self.k];
-        self.obs[0] = first;
-        self.t = 0;
-    }
-
-    fn step(&mut self, a: i64, r: f32, d: bool, next: Vec<f32>) -> RefWindow {
-        fn put<T: Clone>(v: &mut Vec<T>, t: usize, x: T) {
-            if t < v.len() {
-                v[t] = x;
-            } else {
-                v.remove(0);
-                v.push(x);
-            }
-        }
-        put(&mut self.action, self.t, a);
-        put(&mut self.reward, self.t, r);
-        put(&mut self.done, self.t, d);
-        put(&mut self.next_obs, self.t, next.clone());
-        let w = RefWindow {
-            obs: self.obs.concat(),
-            next_obs: self.next_obs.concat(),
-            actions: self.action.clone(),
-            rewards: self.reward.clone(),
-            dones: self.done.clone(),
-            episode_length: (self.t + 1).min(self.k) as u32,
-        };
-        put(&mut self.obs, self.t + 1, next);
-        self.t += 1;
-        let _ = self.d;
-        w
-    }
-}
-
-fn window_of(b: &SequenceBatch) -> RefWindow {
-    RefWindow {
-        obs: b.obs.clone(),
-        next_obs: b.next_obs.clone(),
-        actions: b.actions.clone(),
-        rewards: b.rewards.clone(),
-        dones: b.dones.iter().map(|&x| x == 1.0).collect(),
-        episode_length: b.episode_lengths[0],
-    }
-}
+use common::{RefAgent, RefWindow, window_of};
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]

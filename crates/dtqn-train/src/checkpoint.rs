@@ -1,6 +1,6 @@
 //! Checkpoint files: everything a run needs to continue exactly where it stopped.
 //!
-//! Layout: the 8-byte magic `DTQNCKP2`, a little-endian CRC-32 of the payload, then the payload
+//! Layout: the 8-byte magic `DTQNCKP3`, a little-endian CRC-32 of the payload, then the payload
 //! (postcard). Writes go to a temporary file that is synced and renamed over the old checkpoint,
 //! so a kill at any moment leaves either the old or the new checkpoint, never a torn one.
 
@@ -13,9 +13,10 @@ use std::path::Path;
 
 use crate::schedule::Epsilon;
 
-const MAGIC: &[u8; 8] = b"DTQNCKP2";
-/// The previous format (before the replay buffer's tail windows), refused with a clear message.
-const OLD_MAGIC: &[u8; 8] = b"DTQNCKP1";
+const MAGIC: &[u8; 8] = b"DTQNCKP3";
+/// Earlier formats (1: before the replay buffer's tail windows; 2: before its prefill layouts
+/// and the 100-update loss means), refused with a clear message.
+const OLD_MAGICS: [(&[u8; 8], u32); 2] = [(b"DTQNCKP1", 1), (b"DTQNCKP2", 2)];
 
 /// The in-progress training episode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -26,15 +27,6 @@ pub struct EpisodeSnapshot {
     pub t: u64,
     /// The network's acting state (JSON; recurrent networks' hidden state and last action).
     pub act_state: String,
-}
-
-/// Sums of update statistics over the current evaluation period.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct LossSums {
-    /// Updates summed.
-    pub updates: u64,
-    /// Sums of td_error, grad_norm, q_max, q_mean, q_min, target_max, target_mean, target_min.
-    pub sums: [f64; 8],
 }
 
 /// The state of a run after a completed training step.
@@ -64,8 +56,9 @@ pub struct Snapshot {
     pub eval_means: [RunningMean; 3],
     /// Evaluations done.
     pub evals_done: u64,
-    /// Update statistics of the open period.
-    pub loss_sums: LossSums,
+    /// Running means of td_error, grad_norm, q_max, q_mean, q_min, target_max, target_mean,
+    /// target_min over the last `eval.loss_window` updates.
+    pub loss_means: [RunningMean; 8],
     /// Policy network (burnpack bytes).
     pub policy: Vec<u8>,
     /// Target network (burnpack bytes).
@@ -96,10 +89,12 @@ fn write_framed(path: &Path, magic: &[u8; 8], payload: &[u8]) -> anyhow::Result<
 fn read_framed(path: &Path) -> anyhow::Result<([u8; 8], Vec<u8>)> {
     let bytes =
         std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
-    if bytes.len() >= 8 && &bytes[..8] == OLD_MAGIC {
+    if let Some((_, format)) =
+        OLD_MAGICS.iter().find(|(m, _)| bytes.len() >= 8 && &bytes[..8] == *m)
+    {
         bail!(
-            "{} was written by an older dtqn (checkpoint format 1) and cannot be read by this \
-             version; start the run again",
+            "{} was written by an older dtqn (checkpoint format {format}) and cannot be read by \
+             this version; start the run again",
             path.display()
         );
     }

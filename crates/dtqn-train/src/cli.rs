@@ -53,8 +53,9 @@ enum Command {
         #[arg(long)]
         png: Option<PathBuf>,
     },
-    /// Compare our networks with the reference's: load `CASE.pt` beside each `CASE.json`, run
-    /// the recorded inputs and check every recorded output.
+    /// Compare with the reference: forward-pass cases (`CASE.json` + `CASE.pt`, recorded
+    /// inputs and outputs of its networks) and update cases (three steps of its agents' own
+    /// `train()`, replayed with the trainer's update); prints one line per compared output.
     Parity {
         /// Case files (`.json` or `.json.gz`), or a directory / its `INDEX.json` (every case
         /// listed there).
@@ -63,6 +64,9 @@ enum Command {
         /// Backend.
         #[arg(long, value_enum, default_value_t = DeviceChoice::Flex)]
         device: DeviceChoice,
+        /// Update cases: check only this update path (default: both, fused and autodiff).
+        #[arg(long, value_enum)]
+        update_path: Option<crate::parity_update::UpdatePath>,
     },
     /// Reproduce a figure or table of the paper (or `all`): runs, aggregation, the figure.
     Reproduce(ReproduceArgs),
@@ -70,8 +74,12 @@ enum Command {
     /// (mean and standard error over the seeds found).
     Plot {
         /// Run directories (each with config.toml and results.csv).
-        #[arg(required = true)]
+        #[arg(required_unless_present = "reference")]
         runs: Vec<PathBuf>,
+        /// A `results.csv` of the reference implementation (columns `Step,Success Rate,…`),
+        /// drawn beside the runs as one more series, its files aggregated as seeds (repeatable).
+        #[arg(long)]
+        reference: Vec<PathBuf>,
         /// Output stem: writes STEM.png, STEM.svg and STEM.csv.
         #[arg(long)]
         out: PathBuf,
@@ -472,17 +480,43 @@ fn cmd_conformance(files: &[PathBuf]) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn cmd_parity(cases: &[PathBuf], device: DeviceChoice) -> anyhow::Result<()> {
+fn cmd_parity(
+    cases: &[PathBuf],
+    device: DeviceChoice,
+    update_path: Option<crate::parity_update::UpdatePath>,
+) -> anyhow::Result<()> {
+    use crate::parity_update::{Sabotage, UpdatePath, is_update_case, run_update_case};
     let device = device.device()?;
     let cases = crate::parity::expand_cases(cases)?;
+    let paths = match update_path {
+        Some(p) => vec![p],
+        None => vec![UpdatePath::Fused, UpdatePath::Autodiff],
+    };
     let (mut passed, mut failed) = (0, 0);
     for path in &cases {
         if cases.len() > 1 {
             println!("{}", path.display());
         }
-        for line in crate::parity::run_case(path, &device)
-            .with_context(|| format!("parity case {}", path.display()))?
-        {
+        let lines = match is_update_case(path) {
+            Ok(true) => run_update_case(path, &device, &paths, Sabotage::None).map(|(l, notes)| {
+                for n in notes {
+                    println!("note: {n}");
+                }
+                l
+            }),
+            Ok(false) => crate::parity::run_case(path, &device),
+            Err(e) => Err(e),
+        };
+        // A case that cannot be run counts as a failure; the others still run.
+        let lines = match lines {
+            Ok(lines) => lines,
+            Err(e) => {
+                println!("error: {}: {e:#}", path.display());
+                failed += 1;
+                continue;
+            }
+        };
+        for line in lines {
             println!("{line}");
             if line.ok() { passed += 1 } else { failed += 1 }
         }
@@ -607,12 +641,14 @@ pub fn main() -> ExitCode {
         }
         Command::Eval(a) => cmd_eval(a),
         Command::Conformance { files } => cmd_conformance(&files),
-        Command::Parity { cases, device } => cmd_parity(&cases, device),
+        Command::Parity { cases, device, update_path } => cmd_parity(&cases, device, update_path),
         Command::Params(a) => cmd_params(&a),
         Command::Bench { network, steps, prefill } => cmd_bench(&network, steps, prefill),
         Command::BenchUpdate { network, reps, warmup } => cmd_bench_update(&network, reps, warmup),
         Command::Reproduce(a) => cmd_reproduce(a),
-        Command::Plot { runs, out, raw } => crate::reproduce::plot_runs(&runs, &out, raw),
+        Command::Plot { runs, reference, out, raw } => {
+            crate::runplot::plot_runs(&runs, &reference, &out, raw)
+        }
         Command::ImportTorch { file, network, out } => cmd_import_torch(&file, &network, &out),
         Command::Render { env, seed, typed, max_steps, png } => match png {
             Some(path) => crate::render::gridverse_png(&env, seed, &path)

@@ -7,6 +7,7 @@ use anyhow::{Context, bail};
 use dtqn_baselines::DarqnInput;
 use dtqn_envs::{EnvConfig, make_env, registry::canonical_name};
 use dtqn_model::DtqnConfig;
+use dtqn_replay::WindowLayout;
 use serde::{Deserialize, Serialize};
 
 /// Which network is trained.
@@ -53,6 +54,17 @@ impl ModelKind {
 }
 
 impl ModelKind {
+    /// How the reference's random prefill lays out this family's windows: `DtqnAgent`
+    /// (DTQN, ATTN) advances the episode step before writing, `DrqnAgent` (DRQN, ADRQN, DARQN)
+    /// writes every transition at index 0, `DqnAgent` stores aligned single steps.
+    pub fn reference_prefill_layout(self) -> WindowLayout {
+        match self {
+            Self::Dtqn | Self::Attn => WindowLayout::ShiftedByOne,
+            Self::Drqn | Self::Adrqn | Self::Darqn => WindowLayout::NewestFirst,
+            Self::Dqn => WindowLayout::Aligned,
+        }
+    }
+
     /// Parses a `--model` value (case-insensitive).
     pub fn parse(name: &str) -> anyhow::Result<Self> {
         let lower = name.to_ascii_lowercase();
@@ -63,12 +75,28 @@ impl ModelKind {
     }
 }
 
+/// How the random prefill is stored.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PrefillMode {
+    /// Exactly the windows the reference's `prepopulate` stores for the network's family
+    /// ([`ModelKind::reference_prefill_layout`]), then a fresh episode for training, as the
+    /// reference resets its environment and contexts after prefill.
+    #[default]
+    Reference,
+    /// Windows laid out as in training, and the open prefill episode carried on into training
+    /// (this project's behaviour before it matched the reference; docs/REPRODUCTION.md).
+    Aligned,
+}
+
 /// Replay, optimisation and loss settings (REFERENCE-BEHAVIOUR §4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
     /// Uniform-random steps stored before training (not counted in `steps`).
     pub prefill_steps: u64,
+    /// How the prefill windows are laid out (`reference` or `aligned`).
+    pub prefill: PrefillMode,
     /// Windows per batch.
     pub batch_size: usize,
     /// Context length k.
@@ -104,6 +132,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             prefill_steps: 50_000,
+            prefill: PrefillMode::Reference,
             batch_size: 32,
             context_len: 50,
             buffer_capacity: 500_000,
@@ -167,11 +196,20 @@ pub struct EvalConfig {
     pub max_steps_without_limit: Option<u64>,
     /// Evaluations in the running means of the `mean_*` columns.
     pub running_mean_window: usize,
+    /// Updates in the means that `losses.csv` logs at each evaluation (the reference's 100: the
+    /// mean of the last 100 updates, or of all so far while fewer were done).
+    pub loss_window: usize,
 }
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        Self { period: 5_000, episodes: 10, max_steps_without_limit: None, running_mean_window: 10 }
+        Self {
+            period: 5_000,
+            episodes: 10,
+            max_steps_without_limit: None,
+            running_mean_window: 10,
+            loss_window: 100,
+        }
     }
 }
 
@@ -299,6 +337,9 @@ fn smoke_heavenhell() -> RunConfig {
     c.train.gamma = 0.95;
     c.train.target_update_period = 2_000;
     c.train.tail_windows = true;
+    // Designed and measured with aligned prefill windows (before the reference's layout was
+    // the default); its documented curve is kept.
+    c.train.prefill = PrefillMode::Aligned;
     c.exploration = ExplorationConfig::constant(1.0);
     c.eval.period = 5_000;
     c
@@ -318,6 +359,20 @@ fn smoke_memory_cards() -> RunConfig {
     c
 }
 
+/// The configuration of the reference's own curves in `../shared/reference-curves/`
+/// (heavenhell-quick): the paper's HeavenHell settings (d_model 64, 2 layers, 8 heads, k 50,
+/// batch 32, lr 3e-4, γ 0.99, no time limit in training, evaluation capped at 5,000 steps) with
+/// 40,000 steps, 5,000 prefill steps, a target copy every 1,000 steps and an evaluation every
+/// 1,000 steps; ε the reference's schedule with duration 40,000 / 10 = 4,000.
+fn ref_heavenhell_quick() -> RunConfig {
+    let mut c = paper_config("heavenhell").expect("registered");
+    c.steps = 40_000;
+    c.train.prefill_steps = 5_000;
+    c.train.target_update_period = 1_000;
+    c.eval.period = 1_000;
+    c
+}
+
 /// The presets `--preset` accepts.
 pub const PRESETS: &[Preset] = &[
     Preset {
@@ -334,6 +389,11 @@ pub const PRESETS: &[Preset] = &[
         name: "smoke-memory-cards",
         description: "small, fast DTQN on Memory Cards (40k steps, ~15 min on a 2-core CPU)",
         build: smoke_memory_cards,
+    },
+    Preset {
+        name: "ref-heavenhell-quick",
+        description: "the configuration of the reference's curves in shared/reference-curves (HeavenHell, 40k steps; docs/REPRODUCTION.md)",
+        build: ref_heavenhell_quick,
     },
     Preset {
         name: "paper-heavenhell",
@@ -441,6 +501,7 @@ impl RunConfig {
         check(self.eval.period >= 1, "eval.period must be at least 1")?;
         check(self.eval.episodes >= 1, "eval.episodes must be at least 1")?;
         check(self.eval.running_mean_window >= 1, "eval.running_mean_window must be at least 1")?;
+        check(self.eval.loss_window >= 1, "eval.loss_window must be at least 1")?;
         check(
             self.eval.max_steps_without_limit != Some(0),
             "eval.max_steps_without_limit must be at least 1",

@@ -14,9 +14,10 @@ use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetwork, QNetworkConfig, Windo
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
-/// One recorded case.
+/// The reference network a recorded case was made with (the fields shared by the forward-pass
+/// cases of `../shared/golden-networks` and the update cases of `../shared/golden-updates`).
 #[derive(Clone, Debug, Deserialize)]
-pub struct ParityCase {
+pub struct CaseNetwork {
     /// `DTQN`, `ATTN`, `DQN`, `DRQN` or `ADRQN`.
     pub model: String,
     /// DTQN options (`gate`, `identity`, `pos`).
@@ -43,6 +44,70 @@ pub struct ParityCase {
     pub context_len: usize,
     /// Padding value of the inputs.
     pub padding_value: f32,
+}
+
+impl CaseNetwork {
+    /// Our network of the same kind and sizes (`batch_size`: what ADRQN's reference parameter
+    /// count depends on).
+    pub fn choice(&self, batch_size: usize) -> anyhow::Result<NetworkChoice> {
+        let model = ModelKind::parse(&self.model)?;
+        let v = &self.variant;
+        let gate = match v.get("gate").and_then(|g| g.as_str()) {
+            None | Some("res") => GateKind::Residual,
+            Some("gru") => GateKind::Gru,
+            Some(other) => bail!("unknown gate `{other}` in the case"),
+        };
+        let identity = v.get("identity").and_then(serde_json::Value::as_bool).unwrap_or(false);
+        let position = match v.get("pos") {
+            None => PositionKind::Learned,
+            Some(p) if p.as_str() == Some("sin") => PositionKind::Sinusoidal,
+            Some(p) if p.as_i64() == Some(0) => PositionKind::None,
+            Some(p) if p.as_i64() == Some(1) => PositionKind::Learned,
+            Some(p) => bail!("unknown pos `{p}` in the case"),
+        };
+        Ok(NetworkChoice {
+            model,
+            network: DtqnConfig {
+                d_model: self.d_model,
+                n_heads: self.heads,
+                n_layers: self.layers,
+                obs_embed_per_dim: self.embed_per_obs_dim,
+                dropout: 0.0,
+                gate,
+                layer_order: if identity { LayerOrder::IdentityMap } else { LayerOrder::PostNorm },
+                position,
+                ..DtqnConfig::default()
+            },
+            baselines: BaselineOptions::default(),
+            batch_size,
+        })
+    }
+
+    /// The input layout, with windows of `context_len` steps.
+    pub fn spec_with_context(&self, context_len: usize) -> anyhow::Result<InputSpec> {
+        let obs_kind = if self.discrete {
+            ObsKind::Discrete {
+                vocab_size: self.vocab_size.context("a discrete case needs vocab_size")?,
+            }
+        } else {
+            ObsKind::Continuous
+        };
+        Ok(InputSpec {
+            obs_dim: self.obs_dim,
+            obs_kind,
+            n_actions: self.n_actions,
+            context_len,
+            pad_value: self.padding_value,
+        })
+    }
+}
+
+/// One recorded forward-pass case.
+#[derive(Clone, Debug, Deserialize)]
+pub struct ParityCase {
+    /// The network.
+    #[serde(flatten)]
+    pub net: CaseNetwork,
     /// The total the reference prints.
     pub param_count: usize,
     /// `[B, L, obs_dim]` inputs.
@@ -106,59 +171,16 @@ impl ParityCase {
 
     /// The network this case was recorded from.
     pub fn choice(&self) -> anyhow::Result<NetworkChoice> {
-        let model = ModelKind::parse(&self.model)?;
-        let v = &self.variant;
-        let gate = match v.get("gate").and_then(|g| g.as_str()) {
-            None | Some("res") => GateKind::Residual,
-            Some("gru") => GateKind::Gru,
-            Some(other) => bail!("unknown gate `{other}` in the case"),
-        };
-        let identity = v.get("identity").and_then(serde_json::Value::as_bool).unwrap_or(false);
-        let position = match v.get("pos") {
-            None => PositionKind::Learned,
-            Some(p) if p.as_str() == Some("sin") => PositionKind::Sinusoidal,
-            Some(p) if p.as_i64() == Some(0) => PositionKind::None,
-            Some(p) if p.as_i64() == Some(1) => PositionKind::Learned,
-            Some(p) => bail!("unknown pos `{p}` in the case"),
-        };
-        Ok(NetworkChoice {
-            model,
-            network: DtqnConfig {
-                d_model: self.d_model,
-                n_heads: self.heads,
-                n_layers: self.layers,
-                obs_embed_per_dim: self.embed_per_obs_dim,
-                dropout: 0.0,
-                gate,
-                layer_order: if identity { LayerOrder::IdentityMap } else { LayerOrder::PostNorm },
-                position,
-                ..DtqnConfig::default()
-            },
-            baselines: BaselineOptions::default(),
-            batch_size: self.input.len(),
-        })
+        self.net.choice(self.input.len())
     }
 
     /// The input layout.
     pub fn spec(&self) -> anyhow::Result<InputSpec> {
-        let obs_kind = if self.discrete {
-            ObsKind::Discrete {
-                vocab_size: self.vocab_size.context("a discrete case needs vocab_size")?,
-            }
-        } else {
-            ObsKind::Continuous
-        };
-        Ok(InputSpec {
-            obs_dim: self.obs_dim,
-            obs_kind,
-            n_actions: self.n_actions,
-            context_len: self.context_len,
-            pad_value: self.padding_value,
-        })
+        self.net.spec_with_context(self.net.context_len)
     }
 }
 
-fn flat3(v: &[Vec<Vec<f32>>]) -> (Vec<f32>, [usize; 3]) {
+pub(crate) fn flat3(v: &[Vec<Vec<f32>>]) -> (Vec<f32>, [usize; 3]) {
     let (b, l) = (v.len(), v.first().map_or(0, Vec::len));
     let d = v.first().and_then(|r| r.first()).map_or(0, Vec::len);
     (v.iter().flatten().flatten().copied().collect(), [b, l, d])
@@ -171,7 +193,7 @@ fn max_diff(ours: Vec<f32>, reference: &[f32]) -> f64 {
     ours.iter().zip(reference).map(|(a, b)| f64::from((a - b).abs())).fold(0.0, f64::max)
 }
 
-fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+pub(crate) fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().expect("f32 tensor")
 }
 
@@ -232,7 +254,7 @@ impl WithNetwork for ParityJob<'_> {
             // The acting path (which may compute only the newest position) against the
             // recorded Q-values of row 1's last real step.
             let (q_act, _) = net.act(row, net.initial_state(dev));
-            let a = case.n_actions;
+            let a = case.net.n_actions;
             lines.push(ParityLine {
                 field: "act_row1_last".into(),
                 max_abs_diff: max_diff(host(q_act), &e[(n - 1) * a..n * a]),

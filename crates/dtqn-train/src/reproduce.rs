@@ -440,7 +440,7 @@ fn load_runs(runs: &[&PlannedRun]) -> anyhow::Result<Vec<Vec<EvalRecord>>> {
         .collect()
 }
 
-fn domain_title(domain: &str) -> String {
+pub(crate) fn domain_title(domain: &str) -> String {
     match domain {
         "hallway" => "Hallway".into(),
         "heavenhell" => "Heaven hell".into(),
@@ -837,90 +837,5 @@ fn dry_run(
         hours / o.jobs.max(1) as f64,
         o.jobs
     );
-    Ok(())
-}
-
-/// `dtqn plot`: groups run directories by domain (panel) and network/variant (series, from
-/// their `config.toml`), aggregates the seeds of each group and draws them.
-pub fn plot_runs(dirs: &[PathBuf], stem: &Path, raw: bool) -> anyhow::Result<()> {
-    use std::collections::BTreeMap;
-    let mut groups: BTreeMap<String, BTreeMap<String, Vec<Vec<EvalRecord>>>> = BTreeMap::new();
-    for dir in dirs {
-        let path = dir.join(crate::trainer::files::CONFIG);
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("{}: not a run directory (no config.toml)", dir.display()))?;
-        let cfg = RunConfig::from_toml(&text, &path.display().to_string())?;
-        let results = dir.join(crate::trainer::files::RESULTS);
-        let log: Vec<EvalRecord> = dtqn_analysis::read_csv(&results)
-            .with_context(|| format!("reading {}", results.display()))?;
-        let n = &cfg.network;
-        let mut label = cfg.model.name().to_ascii_uppercase();
-        if cfg.model == ModelKind::Dtqn {
-            let mut v = Vec::new();
-            if n.gate == GateKind::Gru {
-                v.push("gate");
-            }
-            if n.layer_order == LayerOrder::IdentityMap {
-                v.push("identity");
-            }
-            match n.position {
-                PositionKind::Sinusoidal => v.push("sin"),
-                PositionKind::None => v.push("no pos"),
-                PositionKind::Learned => {}
-            }
-            if !cfg.train.intermediate_q {
-                v.push("last only");
-            }
-            if !v.is_empty() {
-                label = format!("DTQN ({})", v.join(", "));
-            }
-        }
-        groups.entry(cfg.env.name.clone()).or_default().entry(label).or_default().push(log);
-    }
-    let metric = if raw { Metric::Success } else { Metric::MeanSuccess };
-    let palette = [
-        colors::DTQN,
-        colors::DRQN,
-        colors::DQN,
-        colors::ATTN,
-        colors::DARQN,
-        colors::ADRQN,
-        colors::GATE_IDENTITY,
-        colors::LAST_ONLY,
-    ];
-    let color_of = |label: &str, i: usize| match label {
-        "DTQN" => colors::DTQN,
-        "ATTN" => colors::ATTN,
-        "DRQN" => colors::DRQN,
-        "DQN" => colors::DQN,
-        "DARQN" => colors::DARQN,
-        "ADRQN" => colors::ADRQN,
-        _ => palette[i % palette.len()],
-    };
-    let panels: Vec<Panel> = groups
-        .into_iter()
-        .map(|(domain, series)| Panel {
-            title: domain_title(&domain),
-            series: series
-                .into_iter()
-                .enumerate()
-                .map(|(i, (label, logs))| Series {
-                    color: color_of(&label, i),
-                    points: aggregate(&logs, metric),
-                    label,
-                })
-                .collect(),
-            x: XAxis::Steps,
-        })
-        .collect();
-    let fig = LineFigure { panels, y_label: metric.label().into(), y_range: (0.0, 1.0) };
-    if let Some(parent) = stem.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)?;
-    }
-    plot::write_line_figure(&fig, stem)?;
-    write_aggregated_csv(&fig, &stem.with_extension("csv"))?;
-    for e in ["png", "svg", "csv"] {
-        println!("wrote {}", stem.with_extension(e).display());
-    }
     Ok(())
 }

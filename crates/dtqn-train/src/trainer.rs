@@ -10,8 +10,8 @@
 //!     step % eval.period == 0          → greedy evaluation, CSV rows, checkpoint
 //! ```
 
-use crate::checkpoint::{self, EpisodeSnapshot, LossSums, Snapshot};
-use crate::config::RunConfig;
+use crate::checkpoint::{self, EpisodeSnapshot, Snapshot};
+use crate::config::{PrefillMode, RunConfig, TrainConfig};
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
 use crate::progress::Progress;
 use crate::schedule::Epsilon;
@@ -25,7 +25,7 @@ use dtqn_envs::{Environment, make_env};
 use dtqn_model::torch::FromTorch;
 use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
 use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
-use dtqn_replay::{ReplayBuffer, ReplayRng, SequenceBatch};
+use dtqn_replay::{ReplayBuffer, ReplayRng, SequenceBatch, WindowLayout};
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -135,9 +135,9 @@ pub struct EvalOutcome {
     pub mean_length: f64,
 }
 
-/// Runs `episodes` greedy episodes of `net` on `env` (REFERENCE-BEHAVIOUR §4.7). The first reset
-/// uses `first_seed` when given. Success: the last step's `is_success`, or a return > 0 (summed
-/// in f64, in step order).
+/// Runs `episodes` greedy episodes of `net` on `env` (REFERENCE-BEHAVIOUR §4.7), then resets
+/// `env` once more as the reference does. The first reset uses `first_seed` when given.
+/// Success: the last step's `is_success`, or a return > 0 (summed in f64, in step order).
 pub fn evaluate<N: QNetwork>(
     net: &N,
     env: &mut dyn Environment,
@@ -176,12 +176,38 @@ pub fn evaluate<N: QNetwork>(
         total_return += ret;
         total_len += len;
     }
+    // The reference resets its evaluation environment once more after the episodes.
+    env.reset(None);
     let n = episodes as f64;
     Ok(EvalOutcome {
         success_rate: successes as f64 / n,
         mean_return: total_return / n,
         mean_length: total_len as f64 / n,
     })
+}
+
+/// Adam's `(β1, β2)`: burn's defaults, which are PyTorch's.
+pub const ADAM_BETAS: (f32, f32) = (0.9, 0.999);
+
+/// The optimizer of a run: Adam with the run's ε (PyTorch's 1e-8 by default) and [`ADAM_BETAS`].
+pub fn optimizer(train: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_beta_1(ADAM_BETAS.0)
+        .with_beta_2(ADAM_BETAS.1)
+        .with_epsilon(train.adam_epsilon)
+        .init()
+}
+
+/// The update settings of a run.
+pub fn update_config(train: &TrainConfig) -> UpdateConfig {
+    UpdateConfig {
+        gamma: train.gamma,
+        lr: train.lr,
+        max_grad_norm: Some(train.max_grad_norm),
+        loss_positions: if train.intermediate_q { LossPositions::All } else { LossPositions::Last },
+        mask_padding: train.mask_padding,
+        fused: train.fused_cpu_update,
+    }
 }
 
 struct Loop<N: QNetwork> {
@@ -202,7 +228,8 @@ struct Loop<N: QNetwork> {
     act_state: N::State,
     eval_means: [RunningMean; 3],
     evals_done: u64,
-    loss_sums: LossSums,
+    /// Running means of the update statistics over the last `eval.loss_window` updates.
+    loss_means: [RunningMean; 8],
     hours_before: f64,
     started: Instant,
     update_cfg: UpdateConfig,
@@ -261,10 +288,14 @@ impl<N: QNetwork> Loop<N> {
         Ok(())
     }
 
-    fn update(&mut self) {
+    /// One update on a sampled batch (none until the buffer can sample); a non-finite gradient
+    /// norm is an error naming `step`, as the reference's `clip_grad_norm_(...,
+    /// error_if_nonfinite=True)` raises one.
+    fn update(&mut self, step: u64) -> anyhow::Result<()> {
         if let Some(batch) = self.sample_batch() {
-            self.apply_update(&batch);
+            self.apply_update(&batch, step)?;
         }
+        Ok(())
     }
 
     /// Samples a batch of windows and makes its tensors (`None` until the buffer can sample).
@@ -289,15 +320,22 @@ impl<N: QNetwork> Loop<N> {
         ))
     }
 
-    /// One gradient step on `batch`, its statistics added to the period's sums.
-    fn apply_update(&mut self, batch: &TdBatch) {
+    /// One gradient step on `batch`, its statistics added to the running means. A non-finite
+    /// gradient norm leaves the policy unchanged and is an error.
+    fn apply_update(&mut self, batch: &TdBatch, step: u64) -> anyhow::Result<()> {
         let policy = self.policy.clone();
         let (policy, stats) =
             td_update(policy, &self.target, &mut self.optimizer, batch, &self.update_cfg);
         self.policy = policy;
-        let s = &mut self.loss_sums;
-        s.updates += 1;
-        for (acc, v) in s.sums.iter_mut().zip([
+        if !stats.grad_norm.is_finite() {
+            bail!(
+                "step {step}: the gradient norm is {} (training diverged; the run stops here as \
+                 the reference's does; the last checkpoint and every row written before it are \
+                 kept, so --resume continues from that checkpoint)",
+                stats.grad_norm
+            );
+        }
+        for (mean, v) in self.loss_means.iter_mut().zip([
             stats.td_error,
             stats.grad_norm,
             stats.q_max,
@@ -307,8 +345,9 @@ impl<N: QNetwork> Loop<N> {
             stats.target_mean,
             stats.target_min,
         ]) {
-            *acc += v;
+            mean.push(v);
         }
+        Ok(())
     }
 
     fn append_row<T: serde::Serialize>(&self, file: &str, row: &T) -> anyhow::Result<()> {
@@ -347,14 +386,12 @@ impl<N: QNetwork> Loop<N> {
             mean_episode_length: ml.push(outcome.mean_length),
         };
         self.append_row(files::RESULTS, &record)?;
-        let s = &self.loss_sums;
-        let n = s.updates.max(1) as f64;
-        let m = s.sums.map(|x| x / n);
+        let m = self.loss_means.each_ref().map(RunningMean::mean);
         self.append_row(
             files::LOSSES,
             &LossRecord {
                 step,
-                updates: s.updates,
+                updates: self.loss_means[0].len() as u64,
                 td_error: m[0],
                 grad_norm: m[1],
                 q_max: m[2],
@@ -365,7 +402,6 @@ impl<N: QNetwork> Loop<N> {
                 target_min: m[7],
             },
         )?;
-        self.loss_sums = LossSums::default();
         self.evals_done += 1;
         Ok(record)
     }
@@ -390,7 +426,7 @@ impl<N: QNetwork> Loop<N> {
             },
             eval_means: self.eval_means.clone(),
             evals_done: self.evals_done,
-            loss_sums: self.loss_sums.clone(),
+            loss_means: self.loss_means.clone(),
             policy: bytes(self.policy.clone())?,
             target: bytes(self.target.clone())?,
             optimizer: self.optimizer.into_bytes().map_err(|e| anyhow::anyhow!("{e:?}"))?.to_vec(),
@@ -416,18 +452,7 @@ impl<N: QNetwork> Loop<N> {
         let policy = net_cfg.init(&spec, cfg.seed, &ad_device);
         let target = policy.valid();
         let act_state = policy.initial_state(&device);
-        let update_cfg = UpdateConfig {
-            gamma: cfg.train.gamma,
-            lr: cfg.train.lr,
-            max_grad_norm: Some(cfg.train.max_grad_norm),
-            loss_positions: if cfg.train.intermediate_q {
-                LossPositions::All
-            } else {
-                LossPositions::Last
-            },
-            mask_padding: cfg.train.mask_padding,
-            fused: cfg.train.fused_cpu_update,
-        };
+        let update_cfg = update_config(&cfg.train);
         let seed = cfg.seed;
         Ok(Loop {
             out: out.to_path_buf(),
@@ -438,7 +463,7 @@ impl<N: QNetwork> Loop<N> {
             n_actions: spec.n_actions,
             policy,
             target,
-            optimizer: AdamConfig::new().with_epsilon(cfg.train.adam_epsilon).init(),
+            optimizer: optimizer(&cfg.train),
             env,
             eval_env,
             eval_env_seeded: false,
@@ -456,7 +481,7 @@ impl<N: QNetwork> Loop<N> {
             act_state,
             eval_means: std::array::from_fn(|_| RunningMean::new(cfg.eval.running_mean_window)),
             evals_done: 0,
-            loss_sums: LossSums::default(),
+            loss_means: std::array::from_fn(|_| RunningMean::new(cfg.eval.loss_window)),
             hours_before: 0.0,
             started: Instant::now(),
             update_cfg,
@@ -578,7 +603,7 @@ fn train_with<C: QNetworkConfig>(
         lp.episode = snap.episode;
         lp.eval_means = snap.eval_means;
         lp.evals_done = snap.evals_done;
-        lp.loss_sums = snap.loss_sums;
+        lp.loss_means = snap.loss_means;
         lp.hours_before = snap.hours;
         first_step = snap.step_done + 1;
         truncate_csv_after_step(&out.join(files::RESULTS), snap.step_done)?;
@@ -596,6 +621,11 @@ fn train_with<C: QNetworkConfig>(
         let first = lp.env.reset(Some(seed));
         lp.begin_episode(&first);
         let prefill = lp.cfg.train.prefill_steps;
+        let mode = lp.cfg.train.prefill;
+        lp.replay.set_layout(match mode {
+            PrefillMode::Reference => lp.cfg.model.reference_prefill_layout(),
+            PrefillMode::Aligned => WindowLayout::Aligned,
+        });
         let bar = options.progress.phase("prefill", prefill);
         for i in 0..prefill {
             let a = lp.explore_rng.random_range(0..lp.n_actions);
@@ -603,6 +633,12 @@ fn train_with<C: QNetworkConfig>(
             if i % 256 == 0 {
                 bar.set(i);
             }
+        }
+        lp.replay.set_layout(WindowLayout::Aligned);
+        if mode == PrefillMode::Reference {
+            // The reference resets the environment and its contexts after prefill.
+            let first = lp.env.reset(None);
+            lp.begin_episode(&first);
         }
         bar.finish();
     }
@@ -617,7 +653,7 @@ fn train_with<C: QNetworkConfig>(
         let a = lp.choose_action();
         lp.env_step(a)?;
         lp.epsilon.anneal();
-        lp.update();
+        lp.update(step)?;
         if step % lp.cfg.train.target_update_period == 0 {
             lp.target = lp.policy.valid();
         }
@@ -787,7 +823,7 @@ impl<N: QNetwork> Loop<N> {
             let batch = self.sample_batch();
             let t3 = Instant::now();
             if let Some(batch) = batch {
-                self.apply_update(&batch);
+                self.apply_update(&batch, step)?;
             }
             let t4 = Instant::now();
             if step % self.cfg.train.target_update_period == 0 {
@@ -817,7 +853,7 @@ impl<N: QNetwork> Loop<N> {
         let mut update = Vec::with_capacity(reps);
         for i in 0..warmup + reps {
             let t = Instant::now();
-            self.apply_update(&batch);
+            self.apply_update(&batch, i as u64)?;
             if i >= warmup {
                 update.push(t.elapsed().as_secs_f64());
             }

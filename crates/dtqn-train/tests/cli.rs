@@ -59,10 +59,12 @@ fn unknown_names_and_bad_values_are_errors() {
 fn corrupt_checkpoints_are_rejected() {
     let dir = tempfile::tempdir().unwrap();
     let ck = dir.path().join("checkpoint.bin");
-    std::fs::write(&ck, b"DTQNCKP2\0\0\0\0garbage").unwrap();
+    std::fs::write(&ck, b"DTQNCKP3\0\0\0\0garbage").unwrap();
     assert_error(&["eval", "--checkpoint", ck.to_str().unwrap()], "corrupt");
-    std::fs::write(&ck, b"DTQNCKP1\0\0\0\0garbage").unwrap();
-    assert_error(&["eval", "--checkpoint", ck.to_str().unwrap()], "older dtqn");
+    for old in [&b"DTQNCKP1"[..], b"DTQNCKP2"] {
+        std::fs::write(&ck, [old, b"\0\0\0\0garbage"].concat()).unwrap();
+        assert_error(&["eval", "--checkpoint", ck.to_str().unwrap()], "older dtqn");
+    }
     std::fs::write(&ck, b"hello").unwrap();
     assert_error(&["eval", "--checkpoint", ck.to_str().unwrap()], "not a dtqn checkpoint");
     assert_error(&["eval", "--checkpoint", "/no/such/dir"], "/no/such/dir");

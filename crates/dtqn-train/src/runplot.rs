@@ -1,0 +1,202 @@
+//! `dtqn plot`: any run directories, and optionally the reference implementation's own
+//! `results.csv` files, aggregated over seeds into one figure and a table of curve milestones.
+
+use crate::config::{ModelKind, RunConfig};
+use crate::reproduce::domain_title;
+use anyhow::{Context, bail};
+use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis, colors};
+use dtqn_analysis::table::write_aggregated_csv;
+use dtqn_analysis::{EvalRecord, Metric, Milestones, aggregate, mean_stderr, milestones};
+use dtqn_model::gate::GateKind;
+use dtqn_model::position::PositionKind;
+use dtqn_model::transformer::LayerOrder;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The series label of a run: its network, with the DTQN variant when it is not the default.
+fn label_of(cfg: &RunConfig) -> String {
+    let n = &cfg.network;
+    let label = cfg.model.name().to_ascii_uppercase();
+    if cfg.model != ModelKind::Dtqn {
+        return label;
+    }
+    let mut v = Vec::new();
+    if n.gate == GateKind::Gru {
+        v.push("gate");
+    }
+    if n.layer_order == LayerOrder::IdentityMap {
+        v.push("identity");
+    }
+    match n.position {
+        PositionKind::Sinusoidal => v.push("sin"),
+        PositionKind::None => v.push("no pos"),
+        PositionKind::Learned => {}
+    }
+    if !cfg.train.intermediate_q {
+        v.push("last only");
+    }
+    if v.is_empty() { label } else { format!("DTQN ({})", v.join(", ")) }
+}
+
+/// The step cap of an evaluation episode in the run `cfg` describes.
+fn eval_cap(cfg: &RunConfig) -> f64 {
+    match cfg.env.time_limit {
+        Some(t) if t > 0 => t as f64,
+        _ => cfg.eval.max_steps_without_limit.unwrap_or(100 * cfg.train.context_len as u64) as f64,
+    }
+}
+
+/// One curve: its label and one log per seed, with the evaluation cap its episodes ran under.
+struct Side {
+    label: String,
+    logs: Vec<Vec<EvalRecord>>,
+    cap: f64,
+}
+
+/// Draws `dirs` (grouped by domain into panels and by network into series) and `references`
+/// (reference `results.csv` files, one series beside the runs of their single domain) as
+/// `STEM.{png,svg,csv}`, and writes `STEM.md`, a table of each series' milestones per seed.
+pub fn plot_runs(
+    dirs: &[PathBuf],
+    references: &[PathBuf],
+    stem: &Path,
+    raw: bool,
+) -> anyhow::Result<()> {
+    if dirs.is_empty() && references.is_empty() {
+        bail!("nothing to plot: name run directories and/or --reference files");
+    }
+    let mut groups: BTreeMap<String, BTreeMap<String, Side>> = BTreeMap::new();
+    for dir in dirs {
+        let path = dir.join(crate::trainer::files::CONFIG);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("{}: not a run directory (no config.toml)", dir.display()))?;
+        let cfg = RunConfig::from_toml(&text, &path.display().to_string())?;
+        let results = dir.join(crate::trainer::files::RESULTS);
+        let log: Vec<EvalRecord> = dtqn_analysis::read_csv(&results)
+            .with_context(|| format!("reading {}", results.display()))?;
+        let mut label = label_of(&cfg);
+        if !references.is_empty() {
+            label.push_str(" (dtqn-rs)");
+        }
+        let side = groups
+            .entry(cfg.env.name.clone())
+            .or_default()
+            .entry(label.clone())
+            .or_insert_with(|| Side { label, logs: Vec::new(), cap: eval_cap(&cfg) });
+        side.logs.push(log);
+    }
+    if !references.is_empty() {
+        let logs = references
+            .iter()
+            .map(|p| {
+                dtqn_analysis::read_reference_results(p).with_context(|| {
+                    format!("{}: not a reference results.csv (Step,Success Rate,…)", p.display())
+                })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        if groups.len() > 1 {
+            bail!("--reference files go beside the runs of one domain; these runs cover several");
+        }
+        let (domain, cap) = match groups.iter().next() {
+            Some((d, series)) => (d.clone(), series.values().next().map_or(5000.0, |s| s.cap)),
+            None => ("reference".to_string(), 5000.0),
+        };
+        let label = "DTQN (reference, PyTorch)".to_string();
+        groups.entry(domain).or_default().insert(label.clone(), Side { label, logs, cap });
+    }
+
+    let metric = if raw { Metric::Success } else { Metric::MeanSuccess };
+    let palette = [
+        colors::DTQN,
+        colors::DRQN,
+        colors::DQN,
+        colors::ATTN,
+        colors::DARQN,
+        colors::ADRQN,
+        colors::GATE_IDENTITY,
+        colors::LAST_ONLY,
+    ];
+    let color_of = |label: &str, i: usize| {
+        let base = label.split(" (").next().unwrap_or(label);
+        match (base, label.contains("reference")) {
+            (_, true) => colors::DRQN,
+            ("DTQN", _) if label == base || label.ends_with("(dtqn-rs)") => colors::DTQN,
+            ("ATTN", _) => colors::ATTN,
+            ("DRQN", _) => colors::DRQN,
+            ("DQN", _) => colors::DQN,
+            ("DARQN", _) => colors::DARQN,
+            ("ADRQN", _) => colors::ADRQN,
+            _ => palette[i % palette.len()],
+        }
+    };
+    let mut table = String::from(
+        "| domain | series | seed | evaluations | last step | running mean ≥ 0.25 at | ≥ 0.5 at | \
+         evaluations at the cap | final running mean |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let panels: Vec<Panel> = groups
+        .into_iter()
+        .map(|(domain, series)| {
+            for side in series.values() {
+                milestone_rows(&mut table, &domain, side);
+            }
+            Panel {
+                title: domain_title(&domain),
+                series: series
+                    .into_values()
+                    .enumerate()
+                    .map(|(i, side)| Series {
+                        color: color_of(&side.label, i),
+                        points: aggregate(&side.logs, metric),
+                        label: side.label,
+                    })
+                    .collect(),
+                x: XAxis::Steps,
+            }
+        })
+        .collect();
+    let fig = LineFigure { panels, y_label: metric.label().into(), y_range: (0.0, 1.0) };
+    if let Some(parent) = stem.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    plot::write_line_figure(&fig, stem)?;
+    write_aggregated_csv(&fig, &stem.with_extension("csv"))?;
+    std::fs::write(stem.with_extension("md"), &table)?;
+    print!("{table}");
+    for e in ["png", "svg", "csv", "md"] {
+        println!("wrote {}", stem.with_extension(e).display());
+    }
+    Ok(())
+}
+
+/// Appends one row per seed of `side` and a row of their means to a Markdown table.
+fn milestone_rows(table: &mut String, domain: &str, side: &Side) {
+    let ms: Vec<Milestones> = side.logs.iter().map(|l| milestones(l, side.cap)).collect();
+    let step = |s: Option<u64>| s.map_or("never".to_string(), |s| s.to_string());
+    for (i, m) in ms.iter().enumerate() {
+        let _ = writeln!(
+            table,
+            "| {domain} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} |",
+            side.label,
+            i + 1,
+            m.evaluations,
+            m.last_step,
+            step(m.first_mean_025),
+            step(m.first_mean_05),
+            m.capped_fraction,
+            m.final_mean
+        );
+    }
+    let (capped, _) = mean_stderr(&ms.iter().map(|m| m.capped_fraction).collect::<Vec<_>>());
+    let (fin, se) = mean_stderr(&ms.iter().map(|m| m.final_mean).collect::<Vec<_>>());
+    let reached = |f: fn(&Milestones) -> Option<u64>| {
+        format!("{} of {}", ms.iter().filter(|m| f(m).is_some()).count(), ms.len())
+    };
+    let _ = writeln!(
+        table,
+        "| {domain} | {} | mean | | | {} reached | {} reached | {capped:.2} | {fin:.2} ± {se:.2} |",
+        side.label,
+        reached(|m| m.first_mean_025),
+        reached(|m| m.first_mean_05),
+    );
+}
