@@ -530,10 +530,12 @@ pub fn run_update_case(
     let mut lines = Vec::new();
     let mut notes = Vec::new();
     for &path in paths {
-        if path == UpdatePath::Fused && !has_fused_path(&case, &dir, device)? {
-            notes.push(format!(
-                "fused: no fused CPU update for this network on this device (training uses autodiff)"
-            ));
+        if path == UpdatePath::Fused && !has_fused_path(&case, device)? {
+            notes.push(
+                "fused: no fused CPU update for this network on this device (training uses \
+                 autodiff)"
+                    .to_string(),
+            );
             continue;
         }
         let job = UpdateJob { case: &case, dir: &dir, path, sabotage, device: device.clone() };
@@ -543,10 +545,9 @@ pub fn run_update_case(
 }
 
 /// Whether the case's network answers `fused_td_gradients` on `device`.
-fn has_fused_path(case: &UpdateCase, dir: &Path, device: &Device) -> anyhow::Result<bool> {
+fn has_fused_path(case: &UpdateCase, device: &Device) -> anyhow::Result<bool> {
     struct Probe<'a> {
         case: &'a UpdateCase,
-        dir: &'a Path,
         device: Device,
     }
     impl WithNetwork for Probe<'_> {
@@ -556,7 +557,6 @@ fn has_fused_path(case: &UpdateCase, dir: &Path, device: &Device) -> anyhow::Res
             C: QNetworkConfig,
             C::Network: FromTorch,
         {
-            let _ = self.dir;
             let spec = self.case.net.spec_with_context(self.case.batches[0].context_len())?;
             let ad = self.device.clone().autodiff();
             let policy = net_cfg.init(&spec, 0, &ad);
@@ -566,6 +566,6 @@ fn has_fused_path(case: &UpdateCase, dir: &Path, device: &Device) -> anyhow::Res
             Ok(policy.fused_td_gradients(&target, &batch, &ucfg).is_some())
         }
     }
-    let probe = Probe { case, dir, device: device.clone() };
+    let probe = Probe { case, device: device.clone() };
     with_network(&case.net.choice(case.batch_size)?, probe)
 }

@@ -146,6 +146,38 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     let rows: Vec<dtqn_analysis::table::AggRow> =
         dtqn_analysis::read_csv(&dir.path().join("plot/curves.csv")).unwrap();
     assert!(rows.iter().all(|r| r.seeds == 2) && rows.iter().any(|r| r.series == "DRQN"));
+
+    // The reference's own results.csv beside our DTQN runs: one more series, and a table.
+    let reference = dir.path().join("ref_results.csv");
+    std::fs::write(
+        &reference,
+        "Step,Success Rate,Return,Episode Length,Hours,Mean Success Rate,Mean Return,Mean Episode Length\n\
+         1,0.0,-25.0,500.0,0.01,0.0,-25.0,500.0\n251,0.5,1.0,40.0,0.02,0.25,-12.0,270.0\n\
+         501,1.0,4.5,6.0,0.03,0.5,-6.5,182.0\n",
+    )
+    .unwrap();
+    let stem = format!("{out}/plot/cmp");
+    let mut args = vec!["plot", "--out", stem.as_str(), "--reference", reference.to_str().unwrap()];
+    args.extend(dirs.iter().take(2).map(String::as_str));
+    let (ok, stdout, err) = dtqn(&args);
+    assert!(ok, "{err}");
+    let rows: Vec<dtqn_analysis::table::AggRow> =
+        dtqn_analysis::read_csv(&dir.path().join("plot/cmp.csv")).unwrap();
+    let series: std::collections::BTreeSet<&str> = rows.iter().map(|r| r.series.as_str()).collect();
+    assert_eq!(series, ["DTQN (dtqn-rs)", "DTQN (reference, PyTorch)"].into_iter().collect());
+    assert_eq!(rows.iter().filter(|r| r.series.contains("reference")).count(), 3);
+    let md = std::fs::read_to_string(dir.path().join("plot/cmp.md")).unwrap();
+    // The reference crosses 0.25 at its second evaluation and 0.5 at its third; every
+    // evaluation of it is at the 500-step cap only at step 1.
+    assert!(
+        md.contains("| DTQN (reference, PyTorch) | 1 | 3 | 501 | 251 | 501 | 0.33 | 0.50 |"),
+        "{md}"
+    );
+    assert!(stdout.contains("| DTQN (dtqn-rs) | mean |"), "{stdout}");
+    // Our own results.csv is not a reference file.
+    let ours = format!("{}/results.csv", dirs[0]);
+    let (ok, _, err) = dtqn(&["plot", "--out", stem.as_str(), "--reference", ours.as_str()]);
+    assert!(!ok && err.contains("not a reference results.csv"), "{err}");
 }
 
 #[test]
