@@ -195,7 +195,20 @@ pub fn truncate_csv_after_step(path: &Path, step: u64) -> Result<(), SchemaError
             out.push('\n');
         }
     }
-    std::fs::write(path, out).map_err(io)
+    // Through a synced temporary file renamed over the original: a kill or a full disk leaves
+    // the old file or the new one.
+    let tmp = path.with_extension("csv.tmp");
+    let written = (|| {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(out.as_bytes())?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.map_err(io)
 }
 
 #[cfg(test)]

@@ -9,7 +9,7 @@ use proptest::prelude::*;
 
 mod common;
 
-use common::{PrefillLoop, RefAgent, RefPrefill, RefWindow, window_of};
+use common::{PrefillLoop, RefAgent, RefPrefill, RefWindow};
 
 /// `(length, ends in a termination, padding action)` of one episode.
 type Episode = (usize, bool, i64);
@@ -90,19 +90,12 @@ proptest! {
             }
         }
 
-        let keep = stored.len().min(capacity);
-        let expected = &stored[stored.len() - keep..];
-        prop_assert_eq!(buf.len(), keep);
-        let mut batch = SequenceBatch::default();
-        for (i, w) in expected.iter().enumerate() {
-            buf.gather_into(&[i], &mut batch);
-            prop_assert_eq!(&window_of(&batch), w, "window {} of {}", i, keep);
-        }
+        common::assert_holds_newest(&buf, &stored, capacity)?;
     }
 }
 
-/// The two reference layouts differ from the aligned one exactly where the issue says: a
-/// hand-checked window of the third step of a DTQN prefill episode with k = 5.
+/// The two reference layouts by hand: the window of the third step of a DTQN prefill episode
+/// with k = 5, and of the second step of a DRQN one.
 #[test]
 fn dtqn_prefill_window_by_hand() {
     let mut buf = ReplayBuffer::new(10, 5, vec![9.0]).unwrap();

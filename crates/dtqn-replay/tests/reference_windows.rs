@@ -40,14 +40,7 @@ proptest! {
             }
         }
         // The reference keeps the newest `capacity` windows in a FIFO.
-        let keep = stored.len().min(capacity);
-        let expected = &stored[stored.len() - keep..];
-        prop_assert_eq!(buf.len(), keep);
-        let mut batch = SequenceBatch::default();
-        for (i, w) in expected.iter().enumerate() {
-            buf.gather_into(&[i], &mut batch);
-            prop_assert_eq!(&window_of(&batch), w);
-        }
+        common::assert_holds_newest(&buf, &stored, capacity)?;
     }
 }
 

@@ -8,7 +8,6 @@ use anyhow::{Context, bail};
 use dtqn_analysis::RunningMean;
 use dtqn_replay::{ReplayBuffer, ReplayRng};
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::Path;
 
 use crate::schedule::Epsilon;
@@ -71,18 +70,11 @@ pub struct Snapshot {
 
 /// Writes `magic + CRC + payload` to `path` atomically (write, sync, rename).
 fn write_framed(path: &Path, magic: &[u8; 8], payload: &[u8]) -> anyhow::Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(magic)?;
-        f.write_all(&crc32fast::hash(payload).to_le_bytes())?;
-        f.write_all(payload)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    Ok(())
+    let mut bytes = Vec::with_capacity(12 + payload.len());
+    bytes.extend_from_slice(magic);
+    bytes.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+    bytes.extend_from_slice(payload);
+    crate::write_atomically(path, &bytes)
 }
 
 /// Reads a framed file: its magic and its CRC-checked payload.

@@ -488,7 +488,10 @@ impl RunConfig {
             t.buffer_capacity >= t.batch_size,
             "train.buffer_capacity must be at least train.batch_size",
         )?;
-        check(t.lr > 0.0 && t.lr.is_finite(), "train.lr must be positive")?;
+        check(
+            t.lr > 0.0 && (t.lr as f32).is_finite(),
+            "train.lr must be positive and fit a 32-bit float (at most 3.4e38)",
+        )?;
         check(t.adam_epsilon > 0.0, "train.adam_epsilon must be positive")?;
         check((0.0..=1.0).contains(&t.gamma), "train.gamma must be in [0, 1]")?;
         check(t.max_grad_norm > 0.0, "train.max_grad_norm must be positive")?;

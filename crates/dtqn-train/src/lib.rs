@@ -9,6 +9,7 @@ pub mod cli;
 pub mod config;
 pub mod device;
 pub mod figures;
+pub mod lock;
 pub mod networks;
 pub mod parity;
 pub mod parity_update;
@@ -24,6 +25,24 @@ pub use config::{RunConfig, paper_config, preset};
 pub use trainer::{TrainOptions, TrainSummary, train};
 
 use anyhow::Context;
+
+/// Writes `bytes` to `path` through a synced temporary file renamed over it, so that a kill or a
+/// full disk leaves the old file or the new one, never a torn or empty one.
+pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let tmp = path.with_extension("tmp");
+    let result = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("writing {}", path.display()));
+    }
+    Ok(())
+}
 
 /// Reads a text file, gunzipping it when its name ends in `.gz`.
 pub fn read_maybe_gz(path: &std::path::Path) -> anyhow::Result<String> {

@@ -327,17 +327,9 @@ pub fn plan(
     Ok(runs)
 }
 
-const PID_FILE: &str = "running.pid";
-
-/// Whether a `dtqn train` started for `dir` is still alive (Linux: its `/proc` entry).
+/// Whether a `dtqn train` holds `dir` (its run-directory lock).
 fn held_by_live_process(dir: &Path) -> bool {
-    std::fs::read_to_string(dir.join(PID_FILE))
-        .ok()
-        .and_then(|s| s.trim().parse::<u32>().ok())
-        .is_some_and(|pid| {
-            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-            String::from_utf8_lossy(&cmdline).contains(&*dir.to_string_lossy())
-        })
+    crate::lock::RunLock::is_held(dir)
 }
 
 fn is_finished(dir: &Path) -> bool {
@@ -389,7 +381,6 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
                 .stderr(log)
                 .spawn()
                 .context("starting dtqn train")?;
-            std::fs::write(run.dir.join(PID_FILE), child.id().to_string())?;
             active.push((child, run, Instant::now()));
         }
         if active.is_empty() && !pending.is_empty() {
@@ -404,7 +395,6 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
         while i < active.len() {
             if let Some(status) = active[i].0.try_wait()? {
                 let (_, run, started) = active.remove(i);
-                let _ = std::fs::remove_file(run.dir.join(PID_FILE));
                 done += 1;
                 let what = format!("{} {} seed {}", run.domain, run.series.key(), run.seed);
                 if status.success() {

@@ -522,6 +522,25 @@ impl WithNetwork for TrainJob<'_> {
     }
 }
 
+/// Reads and checks a run's `finished.json` (a finished run's summary).
+fn read_finished(path: &Path) -> anyhow::Result<serde_json::Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .ok()
+        .filter(|v: &serde_json::Value| {
+            v.get("steps").and_then(serde_json::Value::as_u64).is_some()
+        })
+        .with_context(|| {
+            format!(
+                "{} is empty or corrupt (a run that ended while its disk was full?); delete it and \
+             pass --resume to finish the run from its checkpoint",
+                path.display()
+            )
+        })?;
+    Ok(v)
+}
+
 fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRecord>> {
     let path = out.join(files::RESULTS);
     if !path.exists() {
@@ -537,27 +556,49 @@ fn train_with<C: QNetworkConfig>(
     options: &TrainOptions,
 ) -> anyhow::Result<TrainSummary> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // One process per run directory, from before anything in it is read until the run ends.
+    let _lock = crate::lock::RunLock::acquire(out)?;
     let config_path = out.join(files::CONFIG);
     let ckpt_path = out.join(files::CHECKPOINT);
     let finished = out.join(files::FINISHED);
-    let has_run = config_path.exists() || out.join(files::RESULTS).exists();
+    let has_results = out.join(files::RESULTS).exists();
+    let has_run = config_path.exists() || has_results;
+    let stored_config = || -> anyhow::Result<Option<RunConfig>> {
+        if !config_path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&config_path)
+            .with_context(|| format!("reading {}", config_path.display()))?;
+        RunConfig::from_toml(&text, &config_path.display().to_string()).map(Some)
+    };
     if options.resume {
         if finished.exists() {
-            options.progress.note(&format!("{} already finished; nothing to do", out.display()));
-            return Ok(TrainSummary { evaluations: read_rows(out)?, already_finished: true });
-        }
-        if config_path.exists() {
-            let stored = RunConfig::from_toml(
-                &std::fs::read_to_string(&config_path)?,
-                &config_path.display().to_string(),
-            )?;
-            if stored != cfg {
+            read_finished(&finished)?;
+            if stored_config()?.is_some_and(|stored| stored != cfg) {
                 bail!(
-                    "{} was started with a different configuration; resume with the same command (see {})",
+                    "{} finished with a different configuration; it is left as it is (see {}; \
+                     use another --out for the new settings)",
                     out.display(),
                     config_path.display()
                 );
             }
+            options.progress.note(&format!("{} already finished; nothing to do", out.display()));
+            return Ok(TrainSummary { evaluations: read_rows(out)?, already_finished: true });
+        }
+        if stored_config()?.is_some_and(|stored| stored != cfg) {
+            bail!(
+                "{} was started with a different configuration; resume with the same command (see {})",
+                out.display(),
+                config_path.display()
+            );
+        }
+        if has_results && !ckpt_path.exists() {
+            bail!(
+                "{} has results but no checkpoint to resume from ({} is missing); nothing was \
+                 changed: start over with another --out",
+                out.display(),
+                ckpt_path.display()
+            );
         }
     } else if has_run {
         bail!(
@@ -684,7 +725,7 @@ fn train_with<C: QNetworkConfig>(
         "final_mean_success_rate": evaluations.last().map(|r| r.mean_success_rate),
         "final_mean_return": evaluations.last().map(|r| r.mean_return),
     });
-    std::fs::write(&finished, serde_json::to_string_pretty(&summary)?)?;
+    crate::write_atomically(&finished, serde_json::to_string_pretty(&summary)?.as_bytes())?;
     options.progress.note(&format!("done: results in {}", out.join(files::RESULTS).display()));
     Ok(TrainSummary { evaluations, already_finished: false })
 }

@@ -2,7 +2,8 @@
 
 #![allow(dead_code)]
 
-use dtqn_replay::SequenceBatch;
+use dtqn_replay::{ReplayBuffer, SequenceBatch};
+use proptest::prelude::*;
 
 /// One stored window in the reference's layout.
 #[derive(Clone, Debug, PartialEq)]
@@ -15,71 +16,102 @@ pub struct RefWindow {
     pub episode_length: u32,
 }
 
-/// The reference agent's running arrays, written the naive way: fill, then shift-and-append.
-pub struct RefAgent {
-    k: usize,
-    d: usize,
-    pad: Vec<f32>,
+/// The reference agent's five context arrays (`make_empty_contexts`).
+struct Contexts {
     obs: Vec<Vec<f32>>,
     next_obs: Vec<Vec<f32>>,
     action: Vec<i64>,
     reward: Vec<f32>,
     done: Vec<bool>,
-    t: usize,
 }
 
-impl RefAgent {
-    pub fn new(k: usize, pad: Vec<f32>) -> Self {
-        let d = pad.len();
+impl Contexts {
+    /// Fresh arrays of length `k`: padding observations, the padding action, reward 0, done.
+    fn empty(k: usize, pad: &[f32], pad_action: i64) -> Self {
         Self {
-            k,
-            d,
-            pad,
-            obs: vec![],
-            next_obs: vec![],
-            action: vec![],
-            reward: vec![],
-            done: vec![],
-            t: 0,
+            obs: vec![pad.to_vec(); k],
+            next_obs: vec![pad.to_vec(); k],
+            action: vec![pad_action; k],
+            reward: vec![0.0; k],
+            done: vec![true; k],
         }
     }
 
-    pub fn start(&mut self, first: Vec<f32>, pad_action: i64) {
-        self.obs = vec![self.pad.clone(); self.k];
-        self.next_obs = vec![self.pad.clone(); self.k];
-        self.action = vec![pad_action; self.k];
-        self.reward = vec![0.0; self.k];
-        self.done = vec![true; self.k];
-        self.obs[0] = first;
-        self.t = 0;
+    /// Writes a transition at index `at` (the arrays' length or more: shift left and append).
+    fn put_transition(&mut self, at: usize, a: i64, r: f32, d: bool, next: Vec<f32>) {
+        put(&mut self.action, at, a);
+        put(&mut self.reward, at, r);
+        put(&mut self.done, at, d);
+        put(&mut self.next_obs, at, next);
     }
 
-    pub fn step(&mut self, a: i64, r: f32, d: bool, next: Vec<f32>) -> RefWindow {
-        fn put<T: Clone>(v: &mut Vec<T>, t: usize, x: T) {
-            if t < v.len() {
-                v[t] = x;
-            } else {
-                v.remove(0);
-                v.push(x);
-            }
-        }
-        put(&mut self.action, self.t, a);
-        put(&mut self.reward, self.t, r);
-        put(&mut self.done, self.t, d);
-        put(&mut self.next_obs, self.t, next.clone());
-        let w = RefWindow {
+    /// The stored copy (`replay_buffer.store`).
+    fn store(&self, episode_length: usize) -> RefWindow {
+        RefWindow {
             obs: self.obs.concat(),
             next_obs: self.next_obs.concat(),
             actions: self.action.clone(),
             rewards: self.reward.clone(),
             dones: self.done.clone(),
-            episode_length: (self.t + 1).min(self.k) as u32,
-        };
-        put(&mut self.obs, self.t + 1, next);
+            episode_length: episode_length as u32,
+        }
+    }
+}
+
+/// `v[at] = x` inside the array, else `add_to_history` (drop the oldest entry, append `x`).
+fn put<T>(v: &mut Vec<T>, at: usize, x: T) {
+    if at < v.len() {
+        v[at] = x;
+    } else {
+        v.remove(0);
+        v.push(x);
+    }
+}
+
+/// The reference agent's training loop (`DtqnAgent.step`) over its context arrays, naively.
+pub struct RefAgent {
+    k: usize,
+    pad: Vec<f32>,
+    ctx: Contexts,
+    t: usize,
+}
+
+impl RefAgent {
+    pub fn new(k: usize, pad: Vec<f32>) -> Self {
+        let ctx = Contexts::empty(k, &pad, 0);
+        Self { k, pad, ctx, t: 0 }
+    }
+
+    pub fn start(&mut self, first: Vec<f32>, pad_action: i64) {
+        self.ctx = Contexts::empty(self.k, &self.pad, pad_action);
+        self.ctx.obs[0] = first;
+        self.t = 0;
+    }
+
+    pub fn step(&mut self, a: i64, r: f32, d: bool, next: Vec<f32>) -> RefWindow {
+        self.ctx.put_transition(self.t, a, r, d, next.clone());
+        let w = self.ctx.store((self.t + 1).min(self.k));
+        put(&mut self.ctx.obs, self.t + 1, next);
         self.t += 1;
-        let _ = self.d;
         w
     }
+}
+
+/// Asserts that `buf` holds exactly the newest `capacity` of the `stored` windows, in order.
+pub fn assert_holds_newest(
+    buf: &ReplayBuffer,
+    stored: &[RefWindow],
+    capacity: usize,
+) -> Result<(), TestCaseError> {
+    let keep = stored.len().min(capacity);
+    let expected = &stored[stored.len() - keep..];
+    prop_assert_eq!(buf.len(), keep);
+    let mut batch = SequenceBatch::default();
+    for (i, w) in expected.iter().enumerate() {
+        buf.gather_into(&[i], &mut batch);
+        prop_assert_eq!(&window_of(&batch), w, "window {} of {}", i, keep);
+    }
+    Ok(())
 }
 
 pub fn window_of(b: &SequenceBatch) -> RefWindow {
@@ -108,23 +140,13 @@ pub struct RefPrefill {
     kind: PrefillLoop,
     k: usize,
     pad: Vec<f32>,
-    obs: Vec<Vec<f32>>,
-    next_obs: Vec<Vec<f32>>,
-    action: Vec<i64>,
-    reward: Vec<f32>,
-    done: Vec<bool>,
+    ctx: Contexts,
     /// `episode_timestep`.
     e: usize,
 }
 
-/// `add_to_history`: drop the oldest entry, append `x`.
-fn shift_in<T>(v: &mut Vec<T>, x: T) {
-    v.remove(0);
-    v.push(x);
-}
-
 impl RefPrefill {
-    /// Fresh contexts (`make_empty_contexts`) around the first observation `first`.
+    /// Fresh contexts around the first observation `first`.
     pub fn new(
         kind: PrefillLoop,
         k: usize,
@@ -132,33 +154,14 @@ impl RefPrefill {
         first: Vec<f32>,
         pad_action: i64,
     ) -> Self {
-        let mut p = Self {
-            kind,
-            k,
-            pad,
-            obs: vec![],
-            next_obs: vec![],
-            action: vec![],
-            reward: vec![],
-            done: vec![],
-            e: 0,
-        };
-        p.empty(pad_action);
-        p.obs[0] = first;
-        p
-    }
-
-    fn empty(&mut self, pad_action: i64) {
-        self.obs = vec![self.pad.clone(); self.k];
-        self.next_obs = vec![self.pad.clone(); self.k];
-        self.action = vec![pad_action; self.k];
-        self.reward = vec![0.0; self.k];
-        self.done = vec![true; self.k];
+        let mut ctx = Contexts::empty(k, &pad, pad_action);
+        ctx.obs[0] = first;
+        Self { kind, k, pad, ctx, e: 0 }
     }
 
     /// One prefill step: action `a` gave `next`, reward `r`; `buffer_done` is the stored done
-    /// (false on a truncation), `ended` whether the episode is over. When it is, `reset` is the
-    /// new episode's first observation and its padding action. Returns the stored window.
+    /// (false on a truncation). When the episode ended, `ended` is the new episode's first
+    /// observation and its padding action. Returns the stored window.
     pub fn step(
         &mut self,
         a: i64,
@@ -167,43 +170,21 @@ impl RefPrefill {
         next: Vec<f32>,
         ended: Option<(Vec<f32>, i64)>,
     ) -> RefWindow {
-        let k = self.k;
         self.e += 1;
         // Where the transition goes: index `episode_timestep` (DTQN) or `self.timestep` = 0 (DRQN).
         let at = match self.kind {
             PrefillLoop::Dtqn => self.e,
             PrefillLoop::Drqn => 0,
         };
-        if at < k {
-            self.action[at] = a;
-            self.reward[at] = r;
-            self.done[at] = buffer_done;
-            self.next_obs[at] = next.clone();
-        } else {
-            shift_in(&mut self.action, a);
-            shift_in(&mut self.reward, r);
-            shift_in(&mut self.done, buffer_done);
-            shift_in(&mut self.next_obs, next.clone());
-        }
-        let w = RefWindow {
-            obs: self.obs.concat(),
-            next_obs: self.next_obs.concat(),
-            actions: self.action.clone(),
-            rewards: self.reward.clone(),
-            dones: self.done.clone(),
-            episode_length: self.e.min(k) as u32,
-        };
+        self.ctx.put_transition(at, a, r, buffer_done, next.clone());
+        let w = self.ctx.store(self.e.min(self.k));
         let mut o = next;
         if let Some((first, pad_action)) = ended {
             self.e = 0;
-            self.empty(pad_action);
+            self.ctx = Contexts::empty(self.k, &self.pad, pad_action);
             o = first;
         }
-        if self.e < k {
-            self.obs[self.e] = o;
-        } else {
-            shift_in(&mut self.obs, o);
-        }
+        put(&mut self.ctx.obs, self.e, o);
         w
     }
 }

@@ -1,0 +1,137 @@
+//! Run directories against concurrent and careless use: one process per directory, resume never
+//! deletes results, a finished run is not silently reused with other settings, and files that
+//! are rewritten are rewritten atomically.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_dtqn")
+}
+
+/// `dtqn train` of the tiny corridor run with `steps` steps into `out`, plus `extra` arguments.
+fn train_cmd(dir: &Path, out: &Path, steps: u64, extra: &[&str]) -> Command {
+    let cfg = dir.join(format!("cfg-{steps}.toml"));
+    if !cfg.exists() {
+        std::fs::write(&cfg, common::tiny(steps).to_toml()).unwrap();
+    }
+    let mut cmd = Command::new(bin());
+    cmd.args(["train", "--preset", "demo", "-q", "--config"]).arg(&cfg).arg("--out").arg(out);
+    cmd.args(extra);
+    cmd
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The `step` column of results.csv.
+fn steps(out: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    text.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
+}
+
+fn strictly_increasing(v: &[u64]) -> bool {
+    v.windows(2).all(|w| w[0] < w[1])
+}
+
+#[test]
+fn two_trains_started_together_on_one_directory_one_wins() {
+    let dir = tempfile::tempdir().unwrap();
+    for attempt in 0..4 {
+        let out = dir.path().join(format!("run-{attempt}"));
+        let spawn = || {
+            train_cmd(dir.path(), &out, 400, &[])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        };
+        let (a, b) = (spawn(), spawn());
+        let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+        let wins = [&a, &b].iter().filter(|o| o.status.success()).count();
+        assert_eq!(wins, 1, "attempt {attempt}: {} / {}", stderr(&a), stderr(&b));
+        let loser = if a.status.success() { &b } else { &a };
+        let msg = stderr(loser);
+        assert!(
+            msg.contains("is in use by process") || msg.contains("already holds a run"),
+            "{msg}"
+        );
+        assert_eq!(steps(&out), vec![0, 200], "attempt {attempt}");
+    }
+}
+
+#[test]
+fn a_resume_while_the_run_is_going_fails_at_once_and_touches_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut first = train_cmd(dir.path(), &out, 3_000, &[]).stdout(Stdio::null()).spawn().unwrap();
+    // Wait until the first process has written its first row.
+    let t0 = std::time::Instant::now();
+    while !out.join("results.csv").exists() && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let second = train_cmd(dir.path(), &out, 3_000, &["--resume"]).output().unwrap();
+    let msg = stderr(&second);
+    assert!(!second.status.success() && msg.contains("is in use by process"), "{msg}");
+    assert!(first.wait().unwrap().success());
+    let s = steps(&out);
+    assert_eq!(s.len(), 15, "{s:?}");
+    assert!(strictly_increasing(&s), "{s:?}");
+}
+
+#[test]
+fn resume_without_a_checkpoint_keeps_the_results_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    assert!(train_cmd(dir.path(), &out, 400, &[]).status().unwrap().success());
+    std::fs::remove_file(out.join("finished.json")).unwrap();
+    std::fs::remove_file(out.join("checkpoint.bin")).unwrap();
+    let before = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let o = train_cmd(dir.path(), &out, 400, &["--resume"]).output().unwrap();
+    let msg = stderr(&o);
+    assert!(!o.status.success() && msg.contains("no checkpoint to resume from"), "{msg}");
+    assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), before);
+    assert!(out.join("losses.csv").exists());
+}
+
+#[test]
+fn a_finished_run_is_not_reused_with_other_settings_or_a_torn_marker() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    assert!(train_cmd(dir.path(), &out, 400, &[]).status().unwrap().success());
+    // Same settings: nothing to do.
+    assert!(train_cmd(dir.path(), &out, 400, &["--resume"]).status().unwrap().success());
+    // Other settings: refused, files unchanged.
+    let before = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let o = train_cmd(dir.path(), &out, 400, &["--resume", "--steps", "600"]).output().unwrap();
+    let msg = stderr(&o);
+    assert!(
+        !o.status.success() && msg.contains("finished with a different configuration"),
+        "{msg}"
+    );
+    assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), before);
+    // A 0-byte finished marker (a full disk at the end) is not taken for a finished run.
+    std::fs::write(out.join("finished.json"), b"").unwrap();
+    let o = train_cmd(dir.path(), &out, 400, &["--resume"]).output().unwrap();
+    let msg = stderr(&o);
+    assert!(!o.status.success() && msg.contains("empty or corrupt"), "{msg}");
+}
+
+#[test]
+fn a_learning_rate_beyond_f32_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("lr.toml");
+    std::fs::write(&cfg, "[train]\nlr = 1e39\n").unwrap();
+    let o = Command::new(bin())
+        .args(["train", "--env", "heavenhell", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .output()
+        .unwrap();
+    let msg = stderr(&o);
+    assert!(!o.status.success() && msg.contains("train.lr must be positive and fit"), "{msg}");
+}
