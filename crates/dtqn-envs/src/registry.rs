@@ -237,14 +237,18 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("dtqn-pomdp-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let good = dir.join("two.pomdp");
-        std::fs::write(&good, "states: 2\nactions: a b\nobservations: 2\nT: * uniform\nO: * uniform\nR: a : * : * : * 1.0\n").unwrap();
+        std::fs::write(&good, "discount: 0.95\nstates: 2\nactions: a b\nobservations: 2\nT: * uniform\nO: * uniform\nR: a : * : * : * 1.0\n").unwrap();
         let env = make_env(&EnvConfig::new(format!("pomdp:{}", good.display()))).unwrap();
         assert_eq!(env.spec().n_actions, 2);
         assert_eq!(env.spec().observation, crate::ObservationSpec::Discrete { n: 3 });
         let bad = dir.join("bad.pomdp");
-        std::fs::write(&bad, "states: 2\nactions: 1\nobservations: 2\nT: 0 : 0 : 5 1.0\n").unwrap();
+        std::fs::write(
+            &bad,
+            "discount: 0.95\nstates: 2\nactions: 1\nobservations: 2\nT: 0 : 0 : 5 1.0\n",
+        )
+        .unwrap();
         let err = make_env(&EnvConfig::new(format!("pomdp:{}", bad.display()))).err().unwrap();
-        assert!(err.to_string().contains("line 4"), "{err}");
+        assert!(err.to_string().contains("line 5"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -220,12 +220,27 @@ mod tests {
 
     #[test]
     fn malformed_files_name_the_line() {
-        let bad = "states: 2\nactions: 1\nobservations: 1\nT: 0 : 0\n0.5 0.2\nT: 0 : 1\n0 1\nO: *\n1\n1\n";
-        let err = parse_pomdp(bad).unwrap_err();
-        assert_eq!(err.line, 4, "{err}");
-        let err =
-            parse_pomdp("states: 2\nactions: 1\nobservations: 1\nT: 7 : 0 : 0 1\n").unwrap_err();
-        assert_eq!(err.line, 4);
+        let head = "discount: 0.9\nstates: 2\nactions: 1\nobservations: 1\n";
+        let bad = format!("{head}T: 0 : 0\n0.5 0.2\nT: 0 : 1\n0 1\nO: *\n1\n1\n");
+        let err = parse_pomdp(&bad).unwrap_err();
+        assert_eq!(err.line, 5, "{err}");
+        let err = parse_pomdp(&format!("{head}T: 7 : 0 : 0 1\n")).unwrap_err();
+        assert_eq!(err.line, 5);
         assert!(err.message.contains("unknown action"), "{err}");
+        // A discount outside [0, 1], or none, is an error.
+        let tail = "T: * uniform\nO: * uniform\n";
+        let err = parse_pomdp(&format!("{}{tail}", head.replace("0.9", "7"))).unwrap_err();
+        assert!(err.message.contains("`discount: 7` must be in [0, 1]"), "{err}");
+        let err = parse_pomdp(&format!("{}{tail}", &head[14..])).unwrap_err();
+        assert!(err.message.contains("missing `discount`"), "{err}");
+        // Sizes are bounded before anything is allocated.
+        for states in ["18446744073709551615", "100000000"] {
+            let text = format!("discount: 0.9\nstates: {states}\nactions: 1\nobservations: 1\n");
+            let err = parse_pomdp(&text).unwrap_err();
+            assert!(err.message.contains("more than 100000 states"), "{err}");
+        }
+        let text = "discount: 0.9\nstates: 50000\nactions: 4\nobservations: 50\nT: * uniform\n";
+        let err = parse_pomdp(text).unwrap_err();
+        assert!(err.message.contains("GB of tables"), "{err}");
     }
 }

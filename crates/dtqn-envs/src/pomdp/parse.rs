@@ -245,16 +245,27 @@ fn names_or_count(lx: &mut Lexer, what: &str) -> Result<Vec<String>, ParseError>
     }
     match names.as_slice() {
         [] => lx.err(format!("`{what}` needs a count or a list of names")),
-        [one] if one.parse::<usize>().is_ok() => {
-            let n: usize = one.parse().unwrap();
+        [one] if one.chars().all(|c| c.is_ascii_digit()) => {
+            let n =
+                one.parse::<usize>().ok().filter(|&n| n <= MAX_ITEMS).ok_or(()).or_else(|()| {
+                    lx.err(format!("`{what}: {one}` is more than {MAX_ITEMS} {what}"))
+                })?;
             if n == 0 {
                 return lx.err(format!("`{what}` must not be empty"));
             }
             Ok((0..n).map(|i| i.to_string()).collect())
         }
+        many if many.len() > MAX_ITEMS => {
+            lx.err(format!("`{what}` lists {} names, more than {MAX_ITEMS}", many.len()))
+        }
         _ => Ok(names),
     }
 }
+
+/// The most states, actions or observations a file may declare.
+const MAX_ITEMS: usize = 100_000;
+/// The most bytes the transition, observation and reward tables may take (2 GiB).
+const MAX_TABLE_BYTES: u128 = 2 << 30;
 
 /// Resolves a name, an index or `*` to the list of indices it denotes.
 fn resolve(lx: &Lexer, tok: &str, names: &[String], what: &str) -> Result<Vec<usize>, ParseError> {
@@ -318,7 +329,13 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
         }
         lx.colon()?;
         match key.as_str() {
-            "discount" => discount = Some(lx.number()?),
+            "discount" => {
+                let d = lx.number()?;
+                if !(0.0..=1.0).contains(&d) {
+                    return lx.err(format!("`discount: {d}` must be in [0, 1]"));
+                }
+                discount = Some(d);
+            }
             "values" => {
                 let v = lx.word()?;
                 if v != "reward" {
@@ -371,6 +388,16 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
                 };
                 let (n, na, m) = (st.len(), ac.len(), ob.len());
                 if !tables_ready {
+                    let (n128, na128, m128) = (n as u128, na as u128, m as u128);
+                    let bytes = 8 * na128 * n128 * (n128 + m128 + n128 * m128) + 17 * na128 * n128;
+                    if bytes > MAX_TABLE_BYTES {
+                        return lx.err(format!(
+                            "{n} states, {na} actions and {m} observations need about {:.1} GB of \
+                             tables (T, O and R), more than the {} GB allowed",
+                            bytes as f64 / 1e9,
+                            MAX_TABLE_BYTES as f64 / 1e9
+                        ));
+                    }
                     t = vec![0.0; na * n * n];
                     o = vec![0.0; na * n * m];
                     r = vec![0.0; na * n * n * m];
@@ -553,6 +580,7 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
     let states = states.ok_or_else(|| missing("states"))?;
     let actions = actions.ok_or_else(|| missing("actions"))?;
     let observations = observations.ok_or_else(|| missing("observations"))?;
+    let discount = discount.ok_or_else(|| missing("discount"))?;
     let (n, na, m) = (states.len(), actions.len(), observations.len());
     let start = start.unwrap_or_else(|| vec![1.0 / n as f64; n]);
     if !tables_ready {
@@ -582,15 +610,5 @@ pub fn parse_pomdp(text: &str) -> Result<PomdpModel, ParseError> {
             check(row, o_line[a * n + s].max(1), format!("O row for action {a}, state {s}"))?;
         }
     }
-    Ok(PomdpModel {
-        discount: discount.unwrap_or(1.0),
-        states,
-        actions,
-        observations,
-        start,
-        t,
-        o,
-        r,
-        reset,
-    })
+    Ok(PomdpModel { discount, states, actions, observations, start, t, o, r, reset })
 }
