@@ -17,5 +17,6 @@ pub use aggregate::{
     AggPoint, Metric, Milestones, aggregate, final_success, mean_stderr, milestones,
 };
 pub use schema::{
-    EvalRecord, LossRecord, RunningMean, read_csv, read_reference_results, truncate_csv_after_step,
+    EvalRecord, LossRecord, RunningMean, SchemaError, read_csv, read_eval_log,
+    read_reference_results, truncate_csv_after_step,
 };

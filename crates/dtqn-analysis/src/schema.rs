@@ -159,6 +159,48 @@ pub enum SchemaError {
         /// The cause.
         source: csv::Error,
     },
+    /// The file parses but cannot be plotted as a learning curve.
+    #[error("{path}: {message}")]
+    BadLog {
+        /// The file.
+        path: String,
+        /// What is wrong, with the line.
+        message: String,
+    },
+}
+
+/// Reads an evaluation log (ours or, with `reference`, the reference's) for plotting, refusing
+/// one that has no rows, whose steps do not increase, or that holds a non-finite value; the
+/// error names the file and the line.
+pub fn read_eval_log(path: &Path, reference: bool) -> Result<Vec<EvalRecord>, SchemaError> {
+    let rows = if reference { read_reference_results(path)? } else { read_csv(path)? };
+    let bad = |message: String| SchemaError::BadLog { path: path.display().to_string(), message };
+    if rows.is_empty() {
+        return Err(bad("no evaluations (only a header, or empty)".into()));
+    }
+    for (i, r) in rows.iter().enumerate() {
+        let line = i + 2;
+        if i > 0 && r.step <= rows[i - 1].step {
+            return Err(bad(format!(
+                "line {line}: step {} does not follow step {} (duplicated or out of order)",
+                r.step,
+                rows[i - 1].step
+            )));
+        }
+        let values = [
+            r.success_rate,
+            r.episode_return,
+            r.episode_length,
+            r.hours,
+            r.mean_success_rate,
+            r.mean_return,
+            r.mean_episode_length,
+        ];
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(bad(format!("line {line}: a value is not finite")));
+        }
+    }
+    Ok(rows)
 }
 
 /// Reads every row of a CSV file written with this schema.
@@ -214,6 +256,27 @@ pub fn truncate_csv_after_step(path: &Path, step: u64) -> Result<(), SchemaError
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn eval_logs_that_cannot_be_plotted_are_refused_with_their_line() {
+        let dir = std::env::temp_dir().join(format!("dtqn-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("results.csv");
+        let header = "step,success_rate,return,episode_length,hours,mean_success_rate,mean_return,mean_episode_length\n";
+        let row = |step: u64, s: &str| format!("{step},{s},0,1,0.1,{s},0,1\n");
+        for (body, needle) in [
+            (String::new(), "no evaluations"),
+            (row(0, "0.5") + &row(0, "0.5"), "line 3: step 0 does not follow step 0"),
+            (row(0, "0.5") + &row(10, "NaN"), "line 3: a value is not finite"),
+        ] {
+            std::fs::write(&p, format!("{header}{body}")).unwrap();
+            let err = read_eval_log(&p, false).unwrap_err().to_string();
+            assert!(err.contains(needle) && err.contains("results.csv"), "{err}");
+        }
+        std::fs::write(&p, format!("{header}{}{}", row(0, "0.5"), row(10, "1"))).unwrap();
+        assert_eq!(read_eval_log(&p, false).unwrap().len(), 2);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn reference_results_are_read_by_their_column_names() {

@@ -460,6 +460,9 @@ fn cmd_conformance(files: &[PathBuf]) -> anyhow::Result<()> {
     for path in files {
         let report = dtqn_envs::conformance::replay_jsonl(&crate::read_maybe_gz(path)?)
             .with_context(|| path.display().to_string())?;
+        if report.episodes == 0 {
+            bail!("{}: no recorded episodes in the file", path.display());
+        }
         println!(
             "{}: {} episodes, {} passed, {} failed",
             path.display(),

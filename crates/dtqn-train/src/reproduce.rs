@@ -423,9 +423,10 @@ fn load_runs(runs: &[&PlannedRun]) -> anyhow::Result<Vec<Vec<EvalRecord>>> {
     runs.iter()
         .map(|r| {
             let path = r.dir.join(crate::trainer::files::RESULTS);
-            dtqn_analysis::read_csv(&path).with_context(|| {
-                format!("{}: no results (run it first, or drop --plot-only)", path.display())
-            })
+            if !path.exists() {
+                bail!("{}: no results (run it first, or drop --plot-only)", path.display());
+            }
+            Ok(dtqn_analysis::read_eval_log(&path, false)?)
         })
         .collect()
 }

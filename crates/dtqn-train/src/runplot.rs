@@ -73,8 +73,7 @@ pub fn plot_runs(
             .with_context(|| format!("{}: not a run directory (no config.toml)", dir.display()))?;
         let cfg = RunConfig::from_toml(&text, &path.display().to_string())?;
         let results = dir.join(crate::trainer::files::RESULTS);
-        let log: Vec<EvalRecord> = dtqn_analysis::read_csv(&results)
-            .with_context(|| format!("reading {}", results.display()))?;
+        let log: Vec<EvalRecord> = dtqn_analysis::read_eval_log(&results, false)?;
         let mut label = label_of(&cfg);
         if !references.is_empty() {
             label.push_str(" (dtqn-rs)");
@@ -90,8 +89,12 @@ pub fn plot_runs(
         let logs = references
             .iter()
             .map(|p| {
-                dtqn_analysis::read_reference_results(p).with_context(|| {
-                    format!("{}: not a reference results.csv (Step,Success Rate,…)", p.display())
+                dtqn_analysis::read_eval_log(p, true).map_err(|e| match e {
+                    dtqn_analysis::SchemaError::Csv { .. } => anyhow::anyhow!(
+                        "{}: not a reference results.csv (Step,Success Rate,…): {e}",
+                        p.display()
+                    ),
+                    other => other.into(),
                 })
             })
             .collect::<anyhow::Result<Vec<_>>>()?;

@@ -321,3 +321,23 @@ fn wgpu_without_the_feature_is_a_clear_error() {
     }
     assert_error(&["bench", "--env", "cue-corridor", "--device", "cuda"], "cuda");
 }
+
+#[test]
+fn plot_and_conformance_refuse_files_with_nothing_to_show() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("config.toml"), common::tiny(10).resolve().unwrap().to_toml()).unwrap();
+    let header = "step,success_rate,return,episode_length,hours,mean_success_rate,mean_return,mean_episode_length\n";
+    std::fs::write(run.join("results.csv"), header).unwrap();
+    let stem = dir.path().join("fig");
+    let (run_s, stem_s) = (run.to_str().unwrap(), stem.to_str().unwrap());
+    assert_error(&["plot", run_s, "--out", stem_s], "no evaluations");
+    std::fs::write(run.join("results.csv"), format!("{header}0,1,0,1,0,1,0,1\n0,1,0,1,0,1,0,1\n"))
+        .unwrap();
+    assert_error(&["plot", run_s, "--out", stem_s], "line 3: step 0 does not follow step 0");
+    assert!(!stem.with_extension("png").exists(), "nothing drawn");
+    let empty = dir.path().join("empty.jsonl");
+    std::fs::write(&empty, "").unwrap();
+    assert_error(&["conformance", empty.to_str().unwrap()], "no recorded episodes");
+}
