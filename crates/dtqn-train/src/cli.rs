@@ -514,7 +514,12 @@ fn cmd_parity(
         let lines = match lines {
             Ok(lines) => lines,
             Err(e) => {
-                println!("error: {}: {e:#}", path.display());
+                let (msg, shown) = (format!("{e:#}"), path.display().to_string());
+                if msg.starts_with(&shown) {
+                    println!("error: {msg}");
+                } else {
+                    println!("error: {shown}: {msg}");
+                }
                 failed += 1;
                 continue;
             }

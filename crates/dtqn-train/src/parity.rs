@@ -50,6 +50,7 @@ impl CaseNetwork {
     /// Our network of the same kind and sizes (`batch_size`: what ADRQN's reference parameter
     /// count depends on).
     pub fn choice(&self, batch_size: usize) -> anyhow::Result<NetworkChoice> {
+        self.check_sizes()?;
         let model = ModelKind::parse(&self.model)?;
         let v = &self.variant;
         let gate = match v.get("gate").and_then(|g| g.as_str()) {
@@ -81,6 +82,47 @@ impl CaseNetwork {
             baselines: BaselineOptions::default(),
             batch_size,
         })
+    }
+
+    /// Refuses sizes no reference network has and that would exhaust memory (a case is data
+    /// from outside: it must give an error, never a panic or an abort).
+    fn check_sizes(&self) -> anyhow::Result<()> {
+        let limits = [
+            ("d_model", self.d_model, 1, 4096),
+            ("heads", self.heads, 1, 256),
+            ("layers", self.layers, 1, 64),
+            ("n_actions", self.n_actions, 1, 10_000),
+            ("obs_dim", self.obs_dim, 1, 10_000),
+            ("embed_per_obs_dim", self.embed_per_obs_dim, 1, 1024),
+            ("context_len", self.context_len, 1, 10_000),
+            ("vocab_size", self.vocab_size.unwrap_or(1), 1, 1_000_000),
+        ];
+        for (name, v, lo, hi) in limits {
+            if !(lo..=hi).contains(&v) {
+                bail!("the case's {name} is {v}, outside {lo}..={hi}");
+            }
+        }
+        if !self.d_model.is_multiple_of(self.heads) {
+            bail!(
+                "the case's d_model {} is not divisible by its heads {}",
+                self.d_model,
+                self.heads
+            );
+        }
+        Ok(())
+    }
+
+    /// For discrete observations, that every value is a token of the vocabulary.
+    pub fn check_inputs(&self, values: impl Iterator<Item = f32>) -> Result<(), String> {
+        let Some(vocab) = self.vocab_size.filter(|_| self.discrete) else { return Ok(()) };
+        for v in values {
+            if !(v >= 0.0 && v.fract() == 0.0 && (v as usize) < vocab) {
+                return Err(format!(
+                    "observation value {v} is not a token of the vocabulary (0..{vocab})"
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// The input layout, with windows of `context_len` steps.
@@ -162,11 +204,44 @@ impl std::fmt::Display for ParityLine {
 }
 
 impl ParityCase {
-    /// Reads `CASE.json`.
+    /// Reads `CASE.json`, checking that its arrays have the shapes its network implies.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
         let text = crate::read_maybe_gz(path)?;
-        serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a parity case", path.display()))
+        let case: Self = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a parity case", path.display()))?;
+        let bad = |what: &str| anyhow::anyhow!("{}: {what}", path.display());
+        let (b, l) = (case.input.len(), case.input.first().map_or(0, Vec::len));
+        if b == 0 || l == 0 {
+            return Err(bad("the case has no input"));
+        }
+        let rows_ok = |v: &[Vec<Vec<f32>>], width: usize| {
+            v.len() == b && v.iter().all(|r| r.len() == l && r.iter().all(|x| x.len() == width))
+        };
+        if !rows_ok(&case.input, case.net.obs_dim) || l > case.net.context_len {
+            return Err(bad("`input` is not [B, L, obs_dim] with L ≤ context_len"));
+        }
+        if !rows_ok(&case.q_values, case.net.n_actions) {
+            return Err(bad("`q_values` is not [B, L, n_actions] like the input"));
+        }
+        if case.episode_lengths.len() != b || case.episode_lengths.iter().any(|&n| n == 0 || n > l)
+        {
+            return Err(bad("`episode_lengths` does not give 1..=L real steps per input row"));
+        }
+        if b < 2 && (case.q_values_unpadded_row1.is_some()) {
+            return Err(bad("`q_values_unpadded_row1` needs at least two input rows"));
+        }
+        if let Some(a) = &case.actions {
+            if a.len() != b || a.iter().any(|r| r.len() != l) {
+                return Err(bad("`actions` is not [B, L]"));
+            }
+            if a.iter().flatten().any(|&x| x < 0 || x as usize >= case.net.n_actions) {
+                return Err(bad("`actions` holds an action outside 0..n_actions"));
+            }
+        }
+        case.net
+            .check_inputs(case.input.iter().flatten().flatten().copied())
+            .map_err(|e| bad(&e))?;
+        Ok(case)
     }
 
     /// The network this case was recorded from.

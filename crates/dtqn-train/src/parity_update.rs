@@ -200,13 +200,35 @@ fn cat3<T: Copy>(v: &[Vec<Vec<T>>]) -> Vec<T> {
 }
 
 impl CaseBatch {
-    fn to_batch(&self, device: &Device) -> anyhow::Result<TdBatch> {
+    /// Checks the batch against its network, then makes its tensors.
+    fn to_batch(&self, net: &CaseNetwork, device: &Device) -> anyhow::Result<TdBatch> {
         let b = self.obs.len();
         let l = self.obs.first().map_or(0, Vec::len);
         let d = self.obs.first().and_then(|r| r.first()).map_or(0, Vec::len);
-        if b == 0 || l == 0 || d == 0 || self.episode_lengths.len() != b {
-            bail!("a batch of the case is empty or inconsistent");
+        let shaped = |v: &[Vec<Vec<f32>>], w: usize| {
+            v.len() == b && v.iter().all(|r| r.len() == l && r.iter().all(|x| x.len() == w))
+        };
+        let ok = b > 0
+            && l > 0
+            && d == net.obs_dim
+            && shaped(&self.next_obs, d)
+            && shaped(&self.rewards, 1)
+            && shaped(&self.dones, 1)
+            && self.actions.len() == b
+            && self.actions.iter().all(|r| r.len() == l && r.iter().all(|x| x.len() == 1))
+            && self.episode_lengths.len() == b
+            && self.episode_lengths.iter().all(|&n| (1..=l).contains(&n));
+        if !ok {
+            bail!(
+                "a batch of the case is not [B, L, obs_dim] observations with [B, L, 1] actions, \
+                 rewards and dones and B episode lengths in 1..=L"
+            );
         }
+        if self.actions.iter().flatten().flatten().any(|&a| a < 0 || a as usize >= net.n_actions) {
+            bail!("a batch holds an action outside 0..n_actions");
+        }
+        let values = self.obs.iter().chain(&self.next_obs).flatten().flatten().copied();
+        net.check_inputs(values).map_err(|e| anyhow::anyhow!("a batch: {e}"))?;
         let valid = (0..b * l).map(|i| i % l < self.episode_lengths[i / l]).collect();
         Ok(TdBatch::from_vecs(
             b,
@@ -405,7 +427,7 @@ impl WithNetwork for UpdateJob<'_> {
         let mut ours_grads = Vec::new();
         let mut after = Vec::new();
         for (i, (b, st)) in case.batches.iter().zip(&case.stats).take(case.steps).enumerate() {
-            let batch = b.to_batch(dev)?;
+            let batch = b.to_batch(&case.net, dev)?;
             let stats = if i == 0 {
                 // Step 1 is `td_update` split in two, to read the gradients Adam receives.
                 let (grads, stats) = td_gradients(&policy, &target, &batch, &ucfg);
@@ -561,7 +583,7 @@ fn has_fused_path(case: &UpdateCase, device: &Device) -> anyhow::Result<bool> {
             let ad = self.device.clone().autodiff();
             let policy = net_cfg.init(&spec, 0, &ad);
             let target = policy.valid();
-            let batch = self.case.batches[0].to_batch(&self.device)?;
+            let batch = self.case.batches[0].to_batch(&self.case.net, &self.device)?;
             let ucfg = trainer::update_config(&self.case.train_config(UpdatePath::Fused)?);
             Ok(policy.fused_td_gradients(&target, &batch, &ucfg).is_some())
         }

@@ -341,3 +341,45 @@ fn plot_and_conformance_refuse_files_with_nothing_to_show() {
     std::fs::write(&empty, "").unwrap();
     assert_error(&["conformance", empty.to_str().unwrap()], "no recorded episodes");
 }
+
+/// A hostile parity case (sizes no network has, shapes that do not fit, tokens outside the
+/// vocabulary) is a reported failure, never a panic or an abort.
+#[test]
+fn hostile_parity_cases_are_errors_not_panics() {
+    use std::io::Read;
+    let data = common::manifest_dir().join("tests/data/golden");
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(
+        std::fs::File::open(data.join("dqn__heavenhell.json.gz")).unwrap(),
+    )
+    .read_to_string(&mut text)
+    .unwrap();
+    let case: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(data.join("dqn__heavenhell.pt.gz"), dir.path().join("x.pt.gz")).unwrap();
+    let mutations: [(&str, serde_json::Value, &str); 7] = [
+        ("heads", 0.into(), "heads is 0"),
+        ("heads", 3.into(), "not divisible"),
+        ("layers", 0.into(), "layers is 0"),
+        ("d_model", 100_000_000.into(), "d_model is 100000000"),
+        ("n_actions", 1_000_000_000.into(), "n_actions"),
+        ("input", serde_json::json!([]), "no input"),
+        ("input", serde_json::json!([[[99.0]]]), "`q_values` is not"),
+    ];
+    for (field, value, needle) in mutations {
+        let mut c = case.clone();
+        c[field] = value;
+        let path = dir.path().join("x.json");
+        std::fs::write(&path, c.to_string()).unwrap();
+        let (ok, out, err) = dtqn(&["parity", path.to_str().unwrap()]);
+        assert!(!ok, "{field}: {out}");
+        assert!(out.contains(needle) && !err.contains("panicked"), "{field}: {out}{err}");
+    }
+    // One observation that is no token of the vocabulary.
+    let mut c = case.clone();
+    c["input"][0][0][0] = 99.0.into();
+    let path = dir.path().join("x.json");
+    std::fs::write(&path, c.to_string()).unwrap();
+    let (ok, out, err) = dtqn(&["parity", path.to_str().unwrap()]);
+    assert!(!ok && out.contains("not a token of the vocabulary"), "{out}{err}");
+}
