@@ -294,6 +294,18 @@ pub fn paper_config(env_name: &str) -> anyhow::Result<RunConfig> {
     })
 }
 
+/// This machine's memory (`MemTotal` of `/proc/meminfo`; 64 GB where that cannot be read).
+fn machine_memory_bytes() -> u128 {
+    std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("MemTotal:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<u128>().ok()))
+        })
+        .map_or(64 << 30, |kb| kb * 1024)
+}
+
 /// A named preset with its one-line description.
 pub struct Preset {
     /// Name for `--preset`.
@@ -473,7 +485,38 @@ impl RunConfig {
         }
         self.eval.max_steps_without_limit.get_or_insert(100 * self.train.context_len as u64);
         self.validate()?;
+        let obs_dim = env.spec().observation.dim();
+        let need = self.memory_estimate(obs_dim, env.spec().n_actions);
+        let have = machine_memory_bytes();
+        if need > have {
+            bail!(
+                "invalid config: the run would need about {:.1} GB of memory (replay buffer, \
+                 networks, optimizer state and one batch's activations), more than this machine's \
+                 {:.1} GB; lower train.buffer_capacity, train.context_len, train.batch_size or the \
+                 network's sizes",
+                need as f64 / 1e9,
+                have as f64 / 1e9
+            );
+        }
         Ok(self)
+    }
+
+    /// A rough upper estimate of the bytes a run needs: the replay buffer (each step once), the
+    /// policy, target, gradients and Adam's two moments, and the activations of one batch
+    /// through every block (attention weights included), in `f32`.
+    pub fn memory_estimate(&self, obs_dim: usize, n_actions: usize) -> u128 {
+        let t = &self.train;
+        let n = &self.network;
+        let (k, b, d) = (t.context_len as u128, t.batch_size as u128, n.d_model as u128);
+        let (layers, heads) = (n.n_layers as u128, n.n_heads as u128);
+        let slots = t.buffer_capacity as u128 + k;
+        let replay = slots * (8 * obs_dim as u128 + 18);
+        let embed = (obs_dim as u128) * (n.obs_embed_per_dim as u128) * d
+            + 256 * n.obs_embed_per_dim as u128;
+        let params = embed + k * d + layers * (12 * d * d + k * k) + d * d + d * n_actions as u128;
+        let weights = 5 * 4 * params;
+        let activations = 4 * 3 * b * k * layers * (16 * d + 2 * heads * k);
+        replay + weights + activations
     }
 
     fn validate(&self) -> anyhow::Result<()> {
@@ -558,6 +601,24 @@ mod tests {
         let err = base.overlay_toml("[train]\nlrr = 0.001\n", "x.toml").unwrap_err();
         assert!(format!("{err:#}").contains("lrr"), "{err:#}");
         assert!(base.overlay_toml("[train\n", "x.toml").is_err());
+    }
+
+    #[test]
+    fn sizes_beyond_the_machine_are_refused_with_the_estimate() {
+        let mut c = paper_config("gv-memory-5x5").unwrap();
+        c.network.d_model = 100_000;
+        let err = c.clone().resolve().unwrap_err().to_string();
+        assert!(err.contains("GB of memory"), "{err}");
+        c.network.d_model = 128;
+        c.train.buffer_capacity = 10_000_000_000_000;
+        assert!(c.clone().resolve().unwrap_err().to_string().contains("GB of memory"));
+        c.train.buffer_capacity = 500_000;
+        c.train.context_len = 100_000_000;
+        assert!(c.clone().resolve().unwrap_err().to_string().contains("GB of memory"));
+        // The paper's settings fit: 500,000 Gridverse steps and a 128-wide DTQN are well under 1 GB.
+        let paper = paper_config("gv-memory-5x5").unwrap();
+        assert!(paper.memory_estimate(6, 6) < 1 << 30, "{}", paper.memory_estimate(6, 6));
+        assert!(paper.resolve().is_ok());
     }
 
     #[test]

@@ -3,17 +3,19 @@
 //! ([`td_update`], its optimizer and update settings from [`trainer::optimizer`] and
 //! [`trainer::update_config`]) on both update paths, and every recorded output is compared.
 //!
-//! What is compared, and with which tolerance (docs/REPRODUCTION.md, "Update parity", says why):
+//! What is compared, and with which tolerance (the constants below; docs/REPRODUCTION.md,
+//! "Update parity", says why):
 //!
-//! * each step's loss, gradient norm and Q/target statistics: `|ours − ref| ≤ 1e-4·max(1, |ref|)`;
-//! * the step-1 gradients (after the clip), per tensor: `≤ 1e-4·max|ref| + 1e-9`;
-//! * the parameters after steps 1 and 3, per tensor: `≤ 1e-6·max(1, max|ref|)`;
-//! * the parameter changes `θ_N − θ_0` after steps 1 and 3: `≤ 2e-3·lr·N` — Adam's first steps
-//!   move every element with a non-negligible gradient by about `lr`, so an error in the update
-//!   rule shows in the changes long before it shows in the parameters themselves. Elements whose
-//!   step-1 reference gradient is below `1e-5` of their tensor's largest are exempt from the
-//!   change check only: there `g / (√v + ε)` divides rounding noise by rounding noise (their
-//!   parameters are still checked, and their count is printed).
+//! * each step's loss, gradient norm and Q/target statistics, relative to `max(1, |ref|)`
+//!   ([`STAT_REL_STEP1`], [`STAT_REL_LATER`]);
+//! * the step-1 gradients after the clip, per tensor: relative L2 error ([`GRAD_REL_L2`]) and
+//!   largest difference relative to the tensor's largest gradient ([`GRAD_MAX_REL`]);
+//! * the parameter changes `θ_N − θ_0` after steps 1 and 3, per tensor: relative L2 error over
+//!   the elements whose step-1 gradient is above the noise floor ([`CHANGE_REL_L2_STEP1`],
+//!   [`CHANGE_REL_L2_LATER`], [`NOISE_FLOOR`], [`SIGN_MARGIN`]) — Adam's first step moves every
+//!   element with a non-negligible gradient by about `lr`, so an error in the update rule shows
+//!   in the changes long before it shows in the parameters;
+//! * the parameters after steps 1 and 3, per element: Adam's bound ([`ADAM_BOUND`]).
 //!
 //! A section's line reports its worst tensor (largest difference relative to its tolerance).
 
@@ -319,29 +321,29 @@ fn section(
 }
 
 /// Step 1's statistics: `|ours − ref| ≤ STAT_REL_STEP1 · max(1, |ref|)`.
-const STAT_REL_STEP1: f64 = 1e-4;
+pub const STAT_REL_STEP1: f64 = 1e-4;
 /// Steps 2 and 3 start from parameters that may differ by up to `2·lr` in elements whose step-1
 /// gradient is rounding noise (Adam's first step is about `lr·g/|g|`), so their statistics get
 /// `STAT_REL_LATER · max(1, |ref|)`.
-const STAT_REL_LATER: f64 = 1e-3;
+pub const STAT_REL_LATER: f64 = 1e-3;
 /// Per tensor: `‖ours − ref‖₂ ≤ GRAD_REL_L2 · ‖ref‖₂` for the step-1 gradients.
-const GRAD_REL_L2: f64 = 2e-3;
+pub const GRAD_REL_L2: f64 = 2e-3;
 /// Per tensor: `max |ours − ref| ≤ GRAD_MAX_REL · max |ref|` for the step-1 gradients.
-const GRAD_MAX_REL: f64 = 0.05;
+pub const GRAD_MAX_REL: f64 = 0.05;
 /// Step-1 reference gradients below this fraction of their tensor's largest are rounding noise.
-const NOISE_FLOOR: f64 = 1e-5;
+pub const NOISE_FLOOR: f64 = 1e-5;
 /// An element's step-1 gradient is also "noise" when it is within this many times the largest
 /// gradient difference of its tensor: its sign, and so its first Adam step, is not pinned down.
-const SIGN_MARGIN: f64 = 4.0;
+pub const SIGN_MARGIN: f64 = 4.0;
 /// Per tensor, over the elements with a gradient above the noise floor: `‖Δ_ours − Δ_ref‖₂ ≤
 /// tol · ‖Δ_ref‖₂` for the parameter change `Δ = θ_1 − θ_0` after step 1 …
-const CHANGE_REL_L2_STEP1: f64 = 5e-3;
+pub const CHANGE_REL_L2_STEP1: f64 = 5e-3;
 /// … and after step 3, whose gradients were taken at parameters that already differ in the
 /// noise-level elements (so the differences compound).
-const CHANGE_REL_L2_LATER: f64 = 3e-2;
+pub const CHANGE_REL_L2_LATER: f64 = 3e-2;
 /// Per element: `|θ_ours − θ_ref| ≤ ADAM_BOUND · lr · N` after step N (Adam moves an element by
 /// at most about `lr` per step, so two correct updates cannot differ by more than twice that).
-const ADAM_BOUND: f64 = 2.0;
+pub const ADAM_BOUND: f64 = 2.0;
 
 /// `‖a − b‖₂ / ‖b‖₂` over the elements `keep` selects (0 when `b` is 0 there and `a` equals it).
 fn rel_l2(a: &[f32], b: &[f32], keep: impl Fn(usize) -> bool) -> f64 {

@@ -56,7 +56,8 @@ fn two_trains_started_together_on_one_directory_one_wins() {
         let loser = if a.status.success() { &b } else { &a };
         let msg = stderr(loser);
         assert!(
-            msg.contains("is in use by process") || msg.contains("already holds a run"),
+            // "by process N", or "by another process" if the holder has not written its PID yet.
+            msg.contains("is in use by") || msg.contains("already holds a run"),
             "{msg}"
         );
         assert_eq!(steps(&out), vec![0, 200], "attempt {attempt}");
@@ -76,6 +77,8 @@ fn a_resume_while_the_run_is_going_fails_at_once_and_touches_nothing() {
     let second = train_cmd(dir.path(), &out, 3_000, &["--resume"]).output().unwrap();
     let msg = stderr(&second);
     assert!(!second.status.success() && msg.contains("is in use by process"), "{msg}");
+    // The holder's PID is named.
+    assert!(msg.contains(&first.id().to_string()), "{msg}");
     assert!(first.wait().unwrap().success());
     let s = steps(&out);
     assert_eq!(s.len(), 15, "{s:?}");
