@@ -549,7 +549,28 @@ fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRecord>> {
     Ok(dtqn_analysis::read_csv(&path)?)
 }
 
+/// Trains in `out`; a directory this call created is removed again when the run fails before
+/// anything but its lock was written (a bad device, a config the network rejects, …).
 fn train_with<C: QNetworkConfig>(
+    net_cfg: C,
+    cfg: RunConfig,
+    out: &Path,
+    options: &TrainOptions,
+) -> anyhow::Result<TrainSummary> {
+    let created = !out.exists();
+    let result = train_in(net_cfg, cfg, out, options);
+    if result.is_err() && created {
+        let untouched = std::fs::read_dir(out).is_ok_and(|entries| {
+            entries.filter_map(Result::ok).all(|e| e.file_name() == crate::lock::LOCK_FILE)
+        });
+        if untouched {
+            let _ = std::fs::remove_dir_all(out);
+        }
+    }
+    result
+}
+
+fn train_in<C: QNetworkConfig>(
     net_cfg: C,
     cfg: RunConfig,
     out: &Path,

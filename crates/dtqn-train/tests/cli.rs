@@ -320,6 +320,14 @@ fn wgpu_without_the_feature_is_a_clear_error() {
         );
     }
     assert_error(&["bench", "--env", "cue-corridor", "--device", "cuda"], "cuda");
+    // A training run that fails before it starts leaves no empty run directory behind.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    assert_error(
+        &["train", "--env", "cue-corridor", "--device", "wgpu", "--out", out.to_str().unwrap()],
+        "rebuild with `--features",
+    );
+    assert!(!out.exists(), "{} was left behind", out.display());
 }
 
 #[test]
