@@ -27,6 +27,24 @@ fn carried_parity_cases_pass_on_wgpu() {
     assert!(compared >= 60, "{compared} outputs compared");
 }
 
+/// The reference agents' update steps (the carried update cases) on the GPU path: autodiff on
+/// wgpu (the fused update is CPU-only), against the same tolerances as on flex.
+#[test]
+fn carried_update_cases_pass_on_wgpu() {
+    use dtqn_train::parity_update::{Sabotage, UpdatePath, run_update_case};
+    let device = DeviceChoice::Wgpu.device().unwrap();
+    let dir = common::manifest_dir().join("tests/data/golden-updates");
+    for case in ["dtqn__heavenhell", "drqn__heavenhell", "dqn__car_flag"] {
+        let path = dir.join(format!("{case}.json.gz"));
+        let (lines, _) =
+            run_update_case(&path, &device, &[UpdatePath::Autodiff], Sabotage::None).unwrap();
+        assert_eq!(lines.len(), 30, "{case}");
+        for line in &lines {
+            assert!(line.ok(), "{case} on wgpu: {line}");
+        }
+    }
+}
+
 /// One column of losses.csv as numbers.
 fn column(dir: &Path, name: &str) -> Vec<f64> {
     let text = std::fs::read_to_string(dir.join("losses.csv")).unwrap();
