@@ -51,6 +51,12 @@ impl Progress {
             eprintln!("{msg}");
         }
     }
+
+    /// A message that changes what a command does beyond what it was asked (printed even when
+    /// quiet).
+    pub fn notice(self, msg: &str) {
+        eprintln!("note: {msg}");
+    }
 }
 
 impl Phase {

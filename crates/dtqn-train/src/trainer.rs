@@ -549,8 +549,9 @@ fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRecord>> {
     Ok(dtqn_analysis::read_csv(&path)?)
 }
 
-/// Trains in `out`; a directory this call created is removed again when the run fails before
-/// anything but its lock was written (a bad device, a config the network rejects, …).
+/// Trains in `out` holding its lock; a directory this call created is removed again when the run
+/// fails before anything but its lock was written (a bad device, a config the network
+/// rejects, …).
 fn train_with<C: QNetworkConfig>(
     net_cfg: C,
     cfg: RunConfig,
@@ -558,8 +559,12 @@ fn train_with<C: QNetworkConfig>(
     options: &TrainOptions,
 ) -> anyhow::Result<TrainSummary> {
     let created = !out.exists();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // One process per run directory, from before anything in it is read until the run ends.
+    let lock = crate::lock::RunLock::acquire(out)?;
     let result = train_in(net_cfg, cfg, out, options);
     if result.is_err() && created {
+        // Still holding the lock: no other process is using the directory.
         let untouched = std::fs::read_dir(out).is_ok_and(|entries| {
             entries.filter_map(Result::ok).all(|e| e.file_name() == crate::lock::LOCK_FILE)
         });
@@ -567,18 +572,28 @@ fn train_with<C: QNetworkConfig>(
             let _ = std::fs::remove_dir_all(out);
         }
     }
+    drop(lock);
     result
+}
+
+/// `stored` run to `requested.steps` when `requested` differs from it only by more steps (and the
+/// ε duration, which a config derives from the steps when it does not set it: the run keeps its
+/// own).
+fn extension_of(stored: &RunConfig, requested: &RunConfig) -> Option<RunConfig> {
+    let mut same = requested.clone();
+    same.steps = stored.steps;
+    same.exploration.duration = stored.exploration.duration;
+    (same == *stored && requested.steps > stored.steps)
+        .then(|| RunConfig { steps: requested.steps, ..stored.clone() })
 }
 
 fn train_in<C: QNetworkConfig>(
     net_cfg: C,
-    cfg: RunConfig,
+    mut cfg: RunConfig,
     out: &Path,
     options: &TrainOptions,
 ) -> anyhow::Result<TrainSummary> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    // One process per run directory, from before anything in it is read until the run ends.
-    let _lock = crate::lock::RunLock::acquire(out)?;
+    let mut extending = false;
     let config_path = out.join(files::CONFIG);
     let ckpt_path = out.join(files::CHECKPOINT);
     let finished = out.join(files::FINISHED);
@@ -595,16 +610,44 @@ fn train_in<C: QNetworkConfig>(
     if options.resume {
         if finished.exists() {
             read_finished(&finished)?;
-            if stored_config()?.is_some_and(|stored| stored != cfg) {
-                bail!(
-                    "{} finished with a different configuration; it is left as it is (see {}; \
-                     use another --out for the new settings)",
-                    out.display(),
-                    config_path.display()
-                );
+            match stored_config()? {
+                Some(stored) if stored != cfg => {
+                    let Some(longer) = extension_of(&stored, &cfg) else {
+                        bail!(
+                            "{} finished with a different configuration; it is left as it is \
+                             (see {}; a finished run can only be extended, with a larger \
+                             --steps; use another --out for other settings)",
+                            out.display(),
+                            config_path.display()
+                        );
+                    };
+                    if !ckpt_path.exists() {
+                        bail!("{} has no checkpoint to extend the run from", out.display());
+                    }
+                    options.progress.notice(&format!(
+                        "extending {} from {} to {} steps (ε keeps the schedule the run \
+                         started with: duration {})",
+                        out.display(),
+                        stored.steps,
+                        longer.steps,
+                        longer.exploration.duration.unwrap_or_default()
+                    ));
+                    crate::write_atomically(&config_path, longer.to_toml().as_bytes())?;
+                    std::fs::remove_file(&finished)
+                        .with_context(|| format!("removing {}", finished.display()))?;
+                    extending = true;
+                    cfg = longer;
+                }
+                _ => {
+                    options
+                        .progress
+                        .note(&format!("{} already finished; nothing to do", out.display()));
+                    return Ok(TrainSummary {
+                        evaluations: read_rows(out)?,
+                        already_finished: true,
+                    });
+                }
             }
-            options.progress.note(&format!("{} already finished; nothing to do", out.display()));
-            return Ok(TrainSummary { evaluations: read_rows(out)?, already_finished: true });
         }
         if stored_config()?.is_some_and(|stored| stored != cfg) {
             bail!(
@@ -636,7 +679,9 @@ fn train_in<C: QNetworkConfig>(
     if resumed {
         let snap = checkpoint::load(&ckpt_path)?;
         let stored = RunConfig::from_toml(&snap.config_toml, "checkpoint")?;
-        if stored != lp.cfg {
+        let same_run =
+            if extending { extension_of(&stored, &lp.cfg).is_some() } else { stored == lp.cfg };
+        if !same_run {
             bail!("checkpoint {} belongs to a different configuration", ckpt_path.display());
         }
         lp.policy = load_module(lp.policy, snap.policy)?;

@@ -107,15 +107,18 @@ fn a_finished_run_is_not_reused_with_other_settings_or_a_torn_marker() {
     assert!(train_cmd(dir.path(), &out, 400, &[]).status().unwrap().success());
     // Same settings: nothing to do.
     assert!(train_cmd(dir.path(), &out, 400, &["--resume"]).status().unwrap().success());
-    // Other settings: refused, files unchanged.
+    // Other settings, or fewer steps: refused, files unchanged.
     let before = std::fs::read_to_string(out.join("results.csv")).unwrap();
-    let o = train_cmd(dir.path(), &out, 400, &["--resume", "--steps", "600"]).output().unwrap();
-    let msg = stderr(&o);
-    assert!(
-        !o.status.success() && msg.contains("finished with a different configuration"),
-        "{msg}"
-    );
-    assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), before);
+    for other in [&["--seed", "5"][..], &["--steps", "300"], &["--steps", "600", "--seed", "5"]] {
+        let args: Vec<&str> = ["--resume"].iter().chain(other).copied().collect();
+        let o = train_cmd(dir.path(), &out, 400, &args).output().unwrap();
+        let msg = stderr(&o);
+        assert!(
+            !o.status.success() && msg.contains("finished with a different configuration"),
+            "{other:?}: {msg}"
+        );
+        assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), before);
+    }
     // A 0-byte finished marker (a full disk at the end) is not taken for a finished run.
     std::fs::write(out.join("finished.json"), b"").unwrap();
     let o = train_cmd(dir.path(), &out, 400, &["--resume"]).output().unwrap();
@@ -137,4 +140,30 @@ fn a_learning_rate_beyond_f32_is_refused() {
         .unwrap();
     let msg = stderr(&o);
     assert!(!o.status.success() && msg.contains("train.lr must be positive and fit"), "{msg}");
+}
+
+/// A finished run resumed with a larger `--steps` goes on to the new length, says so, and ends
+/// with the logs of a run started with that length (the corridor config fixes ε's duration).
+#[test]
+fn a_finished_run_is_extended_by_a_larger_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let (short, long) = (dir.path().join("short"), dir.path().join("long"));
+    assert!(train_cmd(dir.path(), &short, 400, &[]).status().unwrap().success());
+    let o = train_cmd(dir.path(), &short, 400, &["--resume", "--steps", "600"]).output().unwrap();
+    let msg = stderr(&o);
+    assert!(o.status.success(), "{msg}");
+    assert!(msg.contains("extending") && msg.contains("from 400 to 600 steps"), "{msg}");
+    assert!(train_cmd(dir.path(), &long, 600, &[]).status().unwrap().success());
+    assert_eq!(common::results_without_hours(&short), common::results_without_hours(&long));
+    assert_eq!(
+        std::fs::read_to_string(short.join("losses.csv")).unwrap(),
+        std::fs::read_to_string(long.join("losses.csv")).unwrap()
+    );
+    let stored = std::fs::read_to_string(short.join("config.toml")).unwrap();
+    assert!(stored.contains("steps = 600"), "{stored}");
+    // Now finished at 600: the same command does nothing.
+    let again =
+        train_cmd(dir.path(), &short, 400, &["--resume", "--steps", "600"]).output().unwrap();
+    assert!(again.status.success() && !stderr(&again).contains("extending"), "{}", stderr(&again));
+    assert_eq!(common::results_without_hours(&short), common::results_without_hours(&long));
 }
