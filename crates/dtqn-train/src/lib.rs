@@ -9,6 +9,7 @@ pub mod cli;
 pub mod config;
 pub mod device;
 pub mod figures;
+pub(crate) mod fs;
 pub mod lock;
 pub mod networks;
 pub mod parity;

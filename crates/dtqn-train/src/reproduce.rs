@@ -369,8 +369,8 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
             std::fs::create_dir_all(&run.dir)
                 .with_context(|| format!("creating {}", run.dir.display()))?;
             let requested = run.dir.join("requested.toml");
-            std::fs::write(&requested, run.config.to_toml())?;
-            let log = std::fs::File::create(run.dir.join("train.log"))?;
+            crate::fs::write(&requested, run.config.to_toml())?;
+            let log = crate::fs::create(run.dir.join("train.log"))?;
             let child = std::process::Command::new(&exe)
                 .args(["train", "--env", &run.config.env.name, "--config"])
                 .arg(&requested)

@@ -160,11 +160,11 @@ pub fn plot_runs(
         .collect();
     let fig = LineFigure { panels, y_label: metric.label().into(), y_range: (0.0, 1.0) };
     if let Some(parent) = stem.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)?;
+        crate::fs::create_dir_all(parent)?;
     }
     plot::write_line_figure(&fig, stem)?;
     write_aggregated_csv(&fig, &stem.with_extension("csv"))?;
-    std::fs::write(stem.with_extension("md"), &table)?;
+    crate::fs::write(stem.with_extension("md"), &table)?;
     print!("{table}");
     for e in ["png", "svg", "csv", "md"] {
         println!("wrote {}", stem.with_extension(e).display());

@@ -15,16 +15,16 @@ pub fn emit(runs: &[&PlannedRun], dir: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir.join("logs"))
         .with_context(|| format!("creating {}", dir.display()))?;
     let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    let mut manifest = std::fs::File::create(dir.join("manifest.tsv"))?;
+    let mut manifest = crate::fs::create(dir.join("manifest.tsv"))?;
     let mut n = 0;
     let mut seen = std::collections::HashSet::new();
     for run in runs {
         if !seen.insert(run.dir.clone()) {
             continue;
         }
-        std::fs::create_dir_all(&run.dir)?;
+        crate::fs::create_dir_all(&run.dir)?;
         let cfg = run.dir.join("requested.toml");
-        std::fs::write(&cfg, run.config.to_toml())?;
+        crate::fs::write(&cfg, run.config.to_toml())?;
         writeln!(
             manifest,
             "{n}\t{}\t{}\t{}",
@@ -55,11 +55,12 @@ exec "$DTQN" train --env "$env" --config "$cfg" --out "$out" --resume --quiet
         manifest = dir_abs.join("manifest.tsv").display(),
     );
     let job = dir.join("job.sh");
-    std::fs::write(&job, script)?;
+    crate::fs::write(&job, script)?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&job, std::fs::Permissions::from_mode(0o755))?;
+        std::fs::set_permissions(&job, std::fs::Permissions::from_mode(0o755))
+            .with_context(|| format!("making {} executable", job.display()))?;
     }
     println!("wrote {} ({n} runs) and {}", dir.join("manifest.tsv").display(), job.display());
     println!("submit with `sbatch {}`, then draw with --plot-only", job.display());

@@ -353,7 +353,11 @@ impl<N: QNetwork> Loop<N> {
     fn append_row<T: serde::Serialize>(&self, file: &str, row: &T) -> anyhow::Result<()> {
         let path = self.out.join(file);
         let exists = path.exists() && std::fs::metadata(&path)?.len() > 0;
-        let f = std::fs::OpenOptions::new().create(true).append(true).open(&path)?;
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
         let mut w = csv::WriterBuilder::new().has_headers(!exists).from_writer(f);
         w.serialize(row).with_context(|| format!("writing {}", path.display()))?;
         w.flush()?;
@@ -721,10 +725,10 @@ fn train_in<C: QNetworkConfig>(
         for f in [files::RESULTS, files::LOSSES, files::CHECKPOINT] {
             let p = out.join(f);
             if p.exists() {
-                std::fs::remove_file(&p)?;
+                crate::fs::remove_file(&p)?;
             }
         }
-        std::fs::write(&config_path, lp.cfg.to_toml())?;
+        crate::fs::write(&config_path, lp.cfg.to_toml())?;
         let first = lp.env.reset(Some(seed));
         lp.begin_episode(&first);
         let prefill = lp.cfg.train.prefill_steps;

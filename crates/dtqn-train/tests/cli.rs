@@ -391,3 +391,21 @@ fn hostile_parity_cases_are_errors_not_panics() {
     let (ok, out, err) = dtqn(&["parity", path.to_str().unwrap()]);
     assert!(!ok && out.contains("not a token of the vocabulary"), "{out}{err}");
 }
+
+/// An I/O error names the file it concerns.
+#[test]
+fn io_errors_name_the_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let reference = dir.path().join("ref.csv");
+    std::fs::write(
+        &reference,
+        "Step,Success Rate,Return,Episode Length,Hours,Mean Success Rate,Mean Return,Mean Episode Length\n1,0,0,1,0,0,0,1\n",
+    )
+    .unwrap();
+    let under_a_file = file.join("fig");
+    let out = under_a_file.to_str().unwrap();
+    assert_error(&["plot", "--reference", reference.to_str().unwrap(), "--out", out], "a-file");
+    assert_error(&["train", "--preset", "demo", "--out", out], "a-file");
+}
