@@ -295,15 +295,15 @@ pub fn paper_config(env_name: &str) -> anyhow::Result<RunConfig> {
 }
 
 /// This machine's memory (`MemTotal` of `/proc/meminfo`; 64 GB where that cannot be read).
-fn machine_memory_bytes() -> u128 {
+fn machine_memory_bytes() -> f64 {
     std::fs::read_to_string("/proc/meminfo")
         .ok()
         .and_then(|s| {
             s.lines()
                 .find(|l| l.starts_with("MemTotal:"))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<u128>().ok()))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<f64>().ok()))
         })
-        .map_or(64 << 30, |kb| kb * 1024)
+        .map_or(64.0 * 2f64.powi(30), |kb| kb * 1024.0)
 }
 
 /// A named preset with its one-line description.
@@ -483,19 +483,21 @@ impl RunConfig {
             // DQN learns from single transitions: its buffer holds windows of one step.
             self.train.context_len = 1;
         }
-        self.eval.max_steps_without_limit.get_or_insert(100 * self.train.context_len as u64);
+        self.eval
+            .max_steps_without_limit
+            .get_or_insert(100u64.saturating_mul(self.train.context_len as u64));
         self.validate()?;
         let obs_dim = env.spec().observation.dim();
         let need = self.memory_estimate(obs_dim, env.spec().n_actions);
         let have = machine_memory_bytes();
-        if need > have {
+        if need.is_nan() || need > have {
             bail!(
                 "invalid config: the run would need about {:.1} GB of memory (replay buffer, \
                  networks, optimizer state and one batch's activations), more than this machine's \
                  {:.1} GB; lower train.buffer_capacity, train.context_len, train.batch_size or the \
                  network's sizes",
-                need as f64 / 1e9,
-                have as f64 / 1e9
+                need / 1e9,
+                have / 1e9
             );
         }
         Ok(self)
@@ -504,18 +506,18 @@ impl RunConfig {
     /// A rough upper estimate of the bytes a run needs: the replay buffer (each step once), the
     /// policy, target, gradients and Adam's two moments, and the activations of one batch
     /// through every block (attention weights included), in `f32`.
-    pub fn memory_estimate(&self, obs_dim: usize, n_actions: usize) -> u128 {
+    pub fn memory_estimate(&self, obs_dim: usize, n_actions: usize) -> f64 {
+        // In f64: hostile sizes give a huge estimate (or infinity), never an overflow.
         let t = &self.train;
         let n = &self.network;
-        let (k, b, d) = (t.context_len as u128, t.batch_size as u128, n.d_model as u128);
-        let (layers, heads) = (n.n_layers as u128, n.n_heads as u128);
-        let slots = t.buffer_capacity as u128 + k;
-        let replay = slots * (8 * obs_dim as u128 + 18);
-        let embed = (obs_dim as u128) * (n.obs_embed_per_dim as u128) * d
-            + 256 * n.obs_embed_per_dim as u128;
-        let params = embed + k * d + layers * (12 * d * d + k * k) + d * d + d * n_actions as u128;
-        let weights = 5 * 4 * params;
-        let activations = 4 * 3 * b * k * layers * (16 * d + 2 * heads * k);
+        let f = |x: usize| x as f64;
+        let (k, b, d) = (f(t.context_len), f(t.batch_size), f(n.d_model));
+        let (layers, heads, e) = (f(n.n_layers), f(n.n_heads), f(n.obs_embed_per_dim));
+        let replay = (f(t.buffer_capacity) + k) * (8.0 * f(obs_dim) + 18.0);
+        let embed = f(obs_dim) * e * d + 256.0 * e;
+        let params = embed + k * d + layers * (12.0 * d * d + k * k) + d * d + d * f(n_actions);
+        let weights = 5.0 * 4.0 * params;
+        let activations = 4.0 * 3.0 * b * k * layers * (16.0 * d + 2.0 * heads * k);
         replay + weights + activations
     }
 
@@ -535,9 +537,15 @@ impl RunConfig {
             t.lr > 0.0 && (t.lr as f32).is_finite(),
             "train.lr must be positive and fit a 32-bit float (at most 3.4e38)",
         )?;
-        check(t.adam_epsilon > 0.0, "train.adam_epsilon must be positive")?;
+        check(
+            t.adam_epsilon > 0.0 && t.adam_epsilon.is_finite(),
+            "train.adam_epsilon must be positive and finite",
+        )?;
         check((0.0..=1.0).contains(&t.gamma), "train.gamma must be in [0, 1]")?;
-        check(t.max_grad_norm > 0.0, "train.max_grad_norm must be positive")?;
+        check(
+            t.max_grad_norm > 0.0 && t.max_grad_norm.is_finite(),
+            "train.max_grad_norm must be positive and finite",
+        )?;
         check(t.target_update_period >= 1, "train.target_update_period must be at least 1")?;
         let e = &self.exploration;
         check(
@@ -617,7 +625,11 @@ mod tests {
         assert!(c.clone().resolve().unwrap_err().to_string().contains("GB of memory"));
         // The paper's settings fit: 500,000 Gridverse steps and a 128-wide DTQN are well under 1 GB.
         let paper = paper_config("gv-memory-5x5").unwrap();
-        assert!(paper.memory_estimate(6, 6) < 1 << 30, "{}", paper.memory_estimate(6, 6));
+        assert!(paper.memory_estimate(6, 6) < 1e9, "{}", paper.memory_estimate(6, 6));
+        // Sizes whose products overflow every integer type are refused, not a panic.
+        let mut huge = paper_config("gv-memory-5x5").unwrap();
+        huge.train.context_len = usize::MAX / 2;
+        assert!(huge.resolve().unwrap_err().to_string().contains("GB of memory"));
         assert!(paper.resolve().is_ok());
     }
 

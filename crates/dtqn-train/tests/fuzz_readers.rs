@@ -53,21 +53,6 @@ proptest! {
     }
 
     #[test]
-    fn hostile_config_values_never_panic(
-        key in prop_oneof![
-            Just("[train]\nbuffer_capacity"), Just("[train]\ncontext_len"), Just("[train]\nbatch_size"),
-            Just("[network]\nd_model"), Just("[network]\nn_heads"), Just("[network]\nn_layers"),
-            Just("[train]\nlr"), Just("[train]\ngamma"), Just("[eval]\nepisodes"), Just("steps"),
-        ],
-        value in prop_oneof![
-            Just("0"), Just("-1"), Just("1e39"), Just("nan"), Just("inf"),
-            Just("9223372036854775807"), Just("100000000"), Just("\"x\""),
-        ],
-    ) {
-        load_config(&format!("{key} = {value}\n"));
-    }
-
-    #[test]
     fn checkpoints_never_panic(cut in 0.0f64..=1.0, fl in flips()) {
         let bytes = checkpoint_bytes();
         let dir = tempfile::tempdir().unwrap();
@@ -100,6 +85,58 @@ proptest! {
         let text = gunzip(&common::manifest_dir().join("../dtqn-envs/tests/data/memory_cards_5.jsonl.gz"));
         let m = mutate(&text[..text.len().min(20_000)], cut, &fl);
         let _ = dtqn_envs::conformance::replay_jsonl(&String::from_utf8_lossy(&m));
+    }
+}
+
+/// Every hostile value in every size or rate field, exhaustively: an error or a valid config,
+/// never a panic (an overflow in `resolve` was found this way).
+#[test]
+fn hostile_config_values_never_panic() {
+    let keys = [
+        "[train]\nbuffer_capacity",
+        "[train]\ncontext_len",
+        "[train]\nbatch_size",
+        "[train]\nprefill_steps",
+        "[train]\ntarget_update_period",
+        "[train]\nlr",
+        "[train]\ngamma",
+        "[train]\nadam_epsilon",
+        "[train]\nmax_grad_norm",
+        "[network]\nd_model",
+        "[network]\nn_heads",
+        "[network]\nn_layers",
+        "[network]\nobs_embed_per_dim",
+        "[network]\ndropout",
+        "[eval]\nepisodes",
+        "[eval]\nperiod",
+        "[eval]\nmax_steps_without_limit",
+        "[exploration]\nduration",
+        "steps",
+        "seed",
+    ];
+    let values = [
+        "0",
+        "-1",
+        "1e39",
+        "nan",
+        "inf",
+        "9223372036854775807",
+        "18446744073709551615",
+        "100000000",
+        "\"x\"",
+        "0.5",
+    ];
+    for key in keys {
+        for value in values {
+            load_config(&format!("{key} = {value}\n"));
+        }
+    }
+    // What must be refused is refused.
+    for bad in
+        ["[train]\nadam_epsilon = 1e39", "[train]\nmax_grad_norm = inf", "[train]\nlr = 1e39"]
+    {
+        let c = dtqn_train::preset("demo").unwrap().overlay_toml(bad, "x.toml");
+        assert!(c.and_then(RunConfig::resolve).is_err(), "{bad} was accepted");
     }
 }
 
