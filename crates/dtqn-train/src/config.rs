@@ -296,14 +296,7 @@ pub fn paper_config(env_name: &str) -> anyhow::Result<RunConfig> {
 
 /// This machine's memory (`MemTotal` of `/proc/meminfo`; 64 GB where that cannot be read).
 fn machine_memory_bytes() -> f64 {
-    std::fs::read_to_string("/proc/meminfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("MemTotal:"))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<f64>().ok()))
-        })
-        .map_or(64.0 * 2f64.powi(30), |kb| kb * 1024.0)
+    crate::fs::proc_kb("/proc/meminfo", "MemTotal").map_or(64.0 * 2f64.powi(30), |kb| kb * 1024.0)
 }
 
 /// A named preset with its one-line description.

@@ -28,3 +28,11 @@ pub fn remove_file(path: impl AsRef<Path>) -> anyhow::Result<()> {
     let path = path.as_ref();
     std::fs::remove_file(path).with_context(|| format!("removing {}", path.display()))
 }
+
+/// The kB value of the line `key:` in a Linux `/proc` file (`MemTotal` of `/proc/meminfo`,
+/// `VmHWM` of `/proc/self/status`).
+pub fn proc_kb(file: &str, key: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(file).ok()?;
+    let line = text.lines().find(|l| l.strip_prefix(key).is_some_and(|r| r.starts_with(':')))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}

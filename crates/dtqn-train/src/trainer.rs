@@ -852,14 +852,7 @@ fn median_ms(mut v: Vec<f64>) -> f64 {
 
 /// Peak resident set size (Linux `VmHWM`), in MB.
 pub fn peak_rss_mb() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<f64>().ok()))
-        })
-        .map_or(f64::NAN, |kb| kb / 1024.0)
+    crate::fs::proc_kb("/proc/self/status", "VmHWM").map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
 /// Runs the training loop of `cfg` for `steps` steps after `prefill` random steps, without
