@@ -212,11 +212,6 @@ impl ReplayBuffer {
         self.next_layout = layout;
     }
 
-    /// The layout of the steps pushed next.
-    pub fn layout(&self) -> WindowLayout {
-        self.next_layout
-    }
-
     /// Whether tail windows are sampled.
     pub fn tail_windows(&self) -> bool {
         self.tail_windows

@@ -227,7 +227,7 @@ impl ParityCase {
         {
             return Err(bad("`episode_lengths` does not give 1..=L real steps per input row"));
         }
-        if b < 2 && (case.q_values_unpadded_row1.is_some()) {
+        if b < 2 && case.q_values_unpadded_row1.is_some() {
             return Err(bad("`q_values_unpadded_row1` needs at least two input rows"));
         }
         if let Some(a) = &case.actions {

@@ -395,7 +395,8 @@ impl UpdateJob<'_> {
 }
 
 impl WithNetwork for UpdateJob<'_> {
-    type Output = anyhow::Result<Vec<ParityLine>>;
+    /// The compared lines, or `None` for the fused path of a network that has none.
+    type Output = anyhow::Result<Option<Vec<ParityLine>>>;
 
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
@@ -431,8 +432,17 @@ impl WithNetwork for UpdateJob<'_> {
         for (i, (b, st)) in case.batches.iter().zip(&case.stats).take(case.steps).enumerate() {
             let batch = b.to_batch(&case.net, dev)?;
             let stats = if i == 0 {
-                // Step 1 is `td_update` split in two, to read the gradients Adam receives.
-                let (grads, stats) = td_gradients(&policy, &target, &batch, &ucfg);
+                // Step 1 is `td_update` split in two, to read the gradients Adam receives. On
+                // the fused path it asks the network directly (as `td_gradients` does first), so
+                // that a network without one is told apart from one that has it.
+                let (grads, stats) = if self.path == UpdatePath::Fused {
+                    let Some(f) = policy.fused_td_gradients(&target, &batch, &ucfg) else {
+                        return Ok(None);
+                    };
+                    (f.grads, f.stats)
+                } else {
+                    td_gradients(&policy, &target, &batch, &ucfg)
+                };
                 ours_grads = grads_of(&grads, &theta0);
                 policy = optimizer.step(ucfg.lr, policy, grads);
                 stats
@@ -535,7 +545,7 @@ impl WithNetwork for UpdateJob<'_> {
                 &format!("; {exempt} noise-level elements exempt"),
             ));
         }
-        Ok(lines)
+        Ok(Some(lines))
     }
 }
 
@@ -554,42 +564,15 @@ pub fn run_update_case(
     let mut lines = Vec::new();
     let mut notes = Vec::new();
     for &path in paths {
-        if path == UpdatePath::Fused && !has_fused_path(&case, device)? {
-            notes.push(
+        let job = UpdateJob { case: &case, dir: &dir, path, sabotage, device: device.clone() };
+        match with_network(&choice, job)? {
+            Some(l) => lines.extend(l),
+            None => notes.push(
                 "fused: no fused CPU update for this network on this device (training uses \
                  autodiff)"
                     .to_string(),
-            );
-            continue;
+            ),
         }
-        let job = UpdateJob { case: &case, dir: &dir, path, sabotage, device: device.clone() };
-        lines.extend(with_network(&choice, job)?);
     }
     Ok((lines, notes))
-}
-
-/// Whether the case's network answers `fused_td_gradients` on `device`.
-fn has_fused_path(case: &UpdateCase, device: &Device) -> anyhow::Result<bool> {
-    struct Probe<'a> {
-        case: &'a UpdateCase,
-        device: Device,
-    }
-    impl WithNetwork for Probe<'_> {
-        type Output = anyhow::Result<bool>;
-        fn run<C>(self, net_cfg: C) -> Self::Output
-        where
-            C: QNetworkConfig,
-            C::Network: FromTorch,
-        {
-            let spec = self.case.net.spec_with_context(self.case.batches[0].context_len())?;
-            let ad = self.device.clone().autodiff();
-            let policy = net_cfg.init(&spec, 0, &ad);
-            let target = policy.valid();
-            let batch = self.case.batches[0].to_batch(&self.case.net, &self.device)?;
-            let ucfg = trainer::update_config(&self.case.train_config(UpdatePath::Fused)?);
-            Ok(policy.fused_td_gradients(&target, &batch, &ucfg).is_some())
-        }
-    }
-    let probe = Probe { case, device: device.clone() };
-    with_network(&case.net.choice(case.batch_size)?, probe)
 }

@@ -526,15 +526,13 @@ impl WithNetwork for TrainJob<'_> {
     }
 }
 
-/// Reads and checks a run's `finished.json` (a finished run's summary).
-fn read_finished(path: &Path) -> anyhow::Result<serde_json::Value> {
+/// Checks a run's `finished.json` (a finished run's summary): it must hold its step count.
+fn check_finished(path: &Path) -> anyhow::Result<()> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
+    serde_json::from_str::<serde_json::Value>(&text)
         .ok()
-        .filter(|v: &serde_json::Value| {
-            v.get("steps").and_then(serde_json::Value::as_u64).is_some()
-        })
+        .and_then(|v| v.get("steps").and_then(serde_json::Value::as_u64))
         .with_context(|| {
             format!(
                 "{} is empty or corrupt (a run that ended while its disk was full?); delete it and \
@@ -542,7 +540,7 @@ fn read_finished(path: &Path) -> anyhow::Result<serde_json::Value> {
                 path.display()
             )
         })?;
-    Ok(v)
+    Ok(())
 }
 
 fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRecord>> {
@@ -603,20 +601,19 @@ fn train_in<C: QNetworkConfig>(
     let finished = out.join(files::FINISHED);
     let has_results = out.join(files::RESULTS).exists();
     let has_run = config_path.exists() || has_results;
-    let stored_config = || -> anyhow::Result<Option<RunConfig>> {
-        if !config_path.exists() {
-            return Ok(None);
-        }
+    let stored = if config_path.exists() {
         let text = std::fs::read_to_string(&config_path)
             .with_context(|| format!("reading {}", config_path.display()))?;
-        RunConfig::from_toml(&text, &config_path.display().to_string()).map(Some)
+        Some(RunConfig::from_toml(&text, &config_path.display().to_string())?)
+    } else {
+        None
     };
     if options.resume {
         if finished.exists() {
-            read_finished(&finished)?;
-            match stored_config()? {
-                Some(stored) if stored != cfg => {
-                    let Some(longer) = extension_of(&stored, &cfg) else {
+            check_finished(&finished)?;
+            match &stored {
+                Some(stored) if *stored != cfg => {
+                    let Some(longer) = extension_of(stored, &cfg) else {
                         bail!(
                             "{} finished with a different configuration; it is left as it is \
                              (see {}; a finished run can only be extended, with a larger \
@@ -637,8 +634,7 @@ fn train_in<C: QNetworkConfig>(
                         longer.exploration.duration.unwrap_or_default()
                     ));
                     crate::write_atomically(&config_path, longer.to_toml().as_bytes())?;
-                    std::fs::remove_file(&finished)
-                        .with_context(|| format!("removing {}", finished.display()))?;
+                    crate::fs::remove_file(&finished)?;
                     extending = true;
                     cfg = longer;
                 }
@@ -653,7 +649,7 @@ fn train_in<C: QNetworkConfig>(
                 }
             }
         }
-        if stored_config()?.is_some_and(|stored| stored != cfg) {
+        if !extending && stored.as_ref().is_some_and(|stored| *stored != cfg) {
             bail!(
                 "{} was started with a different configuration; resume with the same command (see {})",
                 out.display(),
