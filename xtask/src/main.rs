@@ -201,7 +201,7 @@ fn main() -> ExitCode {
         }
         _ => {
             eprintln!(
-                "usage: cargo xtask ci | cargo xtask slurm-check | cargo xtask bench-vs-torch [--rounds N] [--reps N] [--models dtqn,drqn] | cargo xtask gpu-check [--steps N] | cargo xtask reproduce ID [--scale smoke|small|paper] [--seeds N] [--jobs N] [--device D] [--out DIR] [--plot-only] [--dry-run] [--emit slurm DIR]"
+                "usage: cargo xtask ci | cargo xtask slurm-check | cargo xtask bench-vs-torch [--rounds N] [--reps N] [--models dtqn,drqn] | cargo xtask gpu-check [--steps N] | cargo xtask reproduce ID [--scale smoke|laptop|paper] [--seeds N] [--jobs N] [--device D] [--out DIR] [--plot-only] [--dry-run] [--emit slurm DIR]"
             );
             ExitCode::FAILURE
         }

@@ -166,6 +166,10 @@ struct TrainArgs {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Move the files of a run already in --out into an `archive-N` folder there and start
+    /// afresh (nothing is deleted).
+    #[arg(long, conflicts_with = "resume")]
+    start_over: bool,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
@@ -260,7 +264,7 @@ struct ReproduceArgs {
     /// Compute scale.
     #[arg(long, value_enum, default_value_t = crate::reproduce::Scale::Smoke)]
     scale: crate::reproduce::Scale,
-    /// Seeds 1..=N [default: 2 smoke, 3 small, 5 paper].
+    /// Seeds 1..=N [default: 2 smoke, 3 laptop, 5 paper].
     #[arg(long)]
     seeds: Option<u64>,
     /// Runs at a time.
@@ -288,6 +292,10 @@ struct ReproduceArgs {
     /// figure then needs the remaining runs before it can be drawn).
     #[arg(long)]
     limit: Option<usize>,
+    /// Only this domain's panel (repeatable; registry names or aliases): to run or redraw a
+    /// figure a panel at a time. The figure drawn then has only those panels.
+    #[arg(long = "domain", value_name = "DOMAIN")]
+    domains: Vec<String>,
     /// No progress lines.
     #[arg(long, short)]
     quiet: bool,
@@ -316,6 +324,7 @@ fn cmd_reproduce(a: ReproduceArgs) -> anyhow::Result<()> {
             emit_slurm,
             raw: a.raw,
             limit: a.limit,
+            domains: a.domains,
             quiet: a.quiet,
         },
     )
@@ -388,7 +397,12 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
     let summary = trainer::train(
         &cfg,
         &out,
-        &TrainOptions { resume: args.resume, progress, stop_after_step: None },
+        &TrainOptions {
+            resume: args.resume,
+            progress,
+            stop_after_step: None,
+            start_over: args.start_over,
+        },
     )?;
     if let Some(last) = summary.evaluations.last() {
         println!(

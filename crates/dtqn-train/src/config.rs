@@ -438,9 +438,41 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
     }
 }
 
+/// What a config file may hold: every field of [`RunConfig`], each optional (the sections
+/// default field by field), so that a file can be checked against the schema on its own.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)] // read only for its errors
+struct PartialConfig {
+    seed: Option<u64>,
+    steps: Option<u64>,
+    device: Option<DeviceChoice>,
+    model: Option<ModelKind>,
+    env: Option<PartialEnv>,
+    #[serde(alias = "dtqn")]
+    network: Option<DtqnConfig>,
+    baselines: Option<BaselineOptions>,
+    train: Option<TrainConfig>,
+    exploration: Option<ExplorationConfig>,
+    eval: Option<EvalConfig>,
+    checkpoint: Option<CheckpointConfig>,
+}
+
+/// [`EnvConfig`] with its name optional (a file may change only the time limit).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)] // read only for its errors
+struct PartialEnv {
+    name: Option<String>,
+    time_limit: Option<u32>,
+}
+
 impl RunConfig {
     /// Overlays a TOML document (`text`, read from `origin`) on this config.
     pub fn overlay_toml(&self, text: &str, origin: &str) -> anyhow::Result<Self> {
+        // Checked on its own first, so that a wrong type or an unknown field is reported at its
+        // line of the user's file, not of the merged document.
+        toml::from_str::<PartialConfig>(text).with_context(|| format!("config {origin}"))?;
         let mut over: toml::Table =
             toml::from_str(text).with_context(|| format!("config {origin}"))?;
         if let Some(section) = over.remove("dtqn") {
@@ -602,6 +634,24 @@ mod tests {
         let err = base.overlay_toml("[train]\nlrr = 0.001\n", "x.toml").unwrap_err();
         assert!(format!("{err:#}").contains("lrr"), "{err:#}");
         assert!(base.overlay_toml("[train\n", "x.toml").is_err());
+    }
+
+    #[test]
+    fn overlay_errors_point_at_the_users_line() {
+        let base = paper_config("heavenhell").unwrap();
+        let at = |text: &str| format!("{:#}", base.overlay_toml(text, "x.toml").unwrap_err());
+        // A two-line file: the merged document has its `lr` at another line.
+        let err = at("[train]\nlr = \"fast\"\n");
+        assert!(err.contains("line 2") && err.contains("x.toml"), "{err}");
+        let err = at("steps = 10\n\n[eval]\nperoid = 5\n");
+        assert!(err.contains("line 4") && err.contains("peroid"), "{err}");
+        let err = at("[env]\ntime_limit = -3\n");
+        assert!(err.contains("line 2"), "{err}");
+        // Every field a full config writes is one a file may hold (the check knows them all).
+        for p in PRESETS {
+            let c = preset(p.name).unwrap().resolve().unwrap();
+            assert_eq!(base.overlay_toml(&c.to_toml(), "full").unwrap(), c, "{}", p.name);
+        }
     }
 
     #[test]

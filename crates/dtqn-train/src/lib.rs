@@ -18,6 +18,7 @@ pub mod progress;
 pub mod render;
 pub mod reproduce;
 pub mod runplot;
+pub mod scale;
 pub mod schedule;
 pub mod slurm;
 pub mod trainer;

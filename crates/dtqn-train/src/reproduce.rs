@@ -6,86 +6,19 @@
 //! resumes interrupted ones from their checkpoints. Then the figure is drawn from what the runs
 //! wrote.
 
-use crate::config::{ExplorationConfig, ModelKind, RunConfig, paper_config};
+use crate::config::{ModelKind, RunConfig};
 use crate::device::DeviceChoice;
+pub use crate::scale::Scale;
 use anyhow::{Context, bail};
 use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis, colors};
 use dtqn_analysis::table::{Table, write_aggregated_csv};
 use dtqn_analysis::{EvalRecord, Metric, aggregate, final_success, mean_stderr};
-use dtqn_model::DtqnConfig;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-
-/// How much compute a reproduction uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Scale {
-    /// Minutes: 1,500 steps, a tiny network, 2 seeds — proves the pipeline.
-    Smoke,
-    /// Hours on a CPU: 50,000 steps, d_model 32, context 25, 3 seeds.
-    Small,
-    /// The paper: its hyperparameters, 2M steps, 5 seeds.
-    Paper,
-}
-
-impl Scale {
-    /// Lowercase name (directory component).
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Smoke => "smoke",
-            Self::Small => "small",
-            Self::Paper => "paper",
-        }
-    }
-
-    /// Seeds used when `--seeds` is not given.
-    pub fn default_seeds(self) -> u64 {
-        match self {
-            Self::Smoke => 2,
-            Self::Small => 3,
-            Self::Paper => 5,
-        }
-    }
-
-    /// The run configuration of `model` (with its variant) on `domain` at this scale.
-    pub fn config(self, domain: &str, series: SeriesKind, seed: u64) -> anyhow::Result<RunConfig> {
-        let mut c = paper_config(domain)?;
-        c.seed = seed;
-        match self {
-            Self::Paper => {}
-            Self::Smoke => {
-                c.steps = 1_500;
-                c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..c.network };
-                c.train.prefill_steps = 500;
-                c.train.context_len = 10;
-                c.train.buffer_capacity = 10_000;
-                c.train.lr = 1e-3;
-                c.train.target_update_period = 500;
-                c.exploration = ExplorationConfig::linear(1.0, 0.1, 1_000);
-                c.eval.period = 250;
-                c.eval.episodes = 5;
-                c.eval.max_steps_without_limit = Some(200);
-                c.checkpoint.every_evals = 2;
-            }
-            Self::Small => {
-                c.steps = 50_000;
-                c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 2, ..c.network };
-                c.train.prefill_steps = 5_000;
-                c.train.context_len = 25;
-                c.train.buffer_capacity = 100_000;
-                c.train.target_update_period = 2_500;
-                c.exploration = ExplorationConfig::linear(1.0, 0.1, 20_000);
-                c.eval.period = 2_500;
-                c.eval.max_steps_without_limit = Some(1_000);
-            }
-        }
-        series.apply(&mut c);
-        c.resolve()
-    }
-}
 
 /// One curve of a figure: a network, or a DTQN variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -156,7 +89,7 @@ impl SeriesKind {
         }
     }
 
-    fn apply(self, c: &mut RunConfig) {
+    pub(crate) fn apply(self, c: &mut RunConfig) {
         c.model = match self {
             Self::Model(m) => m,
             _ => ModelKind::Dtqn,
@@ -726,6 +659,8 @@ pub struct ReproduceOptions {
     pub raw: bool,
     /// Keep only the first N runs of each plan.
     pub limit: Option<usize>,
+    /// Only these domains (panels) of each figure; empty = all.
+    pub domains: Vec<String>,
     /// No progress lines.
     pub quiet: bool,
 }
@@ -737,6 +672,7 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
     } else {
         vec![figure(id)?]
     };
+    let specs = only_domains(specs, &o.domains)?;
     let seeds = o.seeds.unwrap_or(o.scale.default_seeds());
     if seeds == 0 {
         bail!("--seeds must be at least 1");
@@ -767,6 +703,35 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// `specs` with their panels restricted to `domains` (registry names or aliases); every domain
+/// must be a panel of some figure asked for, and a figure left without panels is dropped unless
+/// it has none to begin with (fig3, table2).
+fn only_domains(specs: Vec<FigureSpec>, domains: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
+    if domains.is_empty() {
+        return Ok(specs);
+    }
+    let wanted: Vec<String> = domains
+        .iter()
+        .map(|d| dtqn_envs::registry::canonical_name(d).map_err(anyhow::Error::from))
+        .collect::<anyhow::Result<_>>()?;
+    for w in &wanted {
+        if !specs.iter().any(|s| s.domains.contains(&w.as_str())) {
+            let ids: Vec<&str> = specs.iter().map(|s| s.id).collect();
+            bail!("--domain {w}: not a panel of {}", ids.join(", "));
+        }
+    }
+    Ok(specs
+        .into_iter()
+        .filter_map(|mut s| {
+            if s.domains.is_empty() {
+                return Some(s);
+            }
+            s.domains.retain(|d| wanted.iter().any(|w| w == d));
+            (!s.domains.is_empty()).then_some(s)
+        })
+        .collect())
 }
 
 fn dry_run(

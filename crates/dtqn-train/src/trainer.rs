@@ -56,6 +56,9 @@ pub struct TrainOptions {
     /// marker; the next `resume` continues from the last checkpoint). For job schedulers with
     /// time limits, and for tests.
     pub stop_after_step: Option<u64>,
+    /// Move the files of a run already in the directory into `archive-N/` inside it (the first
+    /// free N) and start afresh: the explicit way to start over without losing anything.
+    pub start_over: bool,
 }
 
 /// What a run ended with.
@@ -578,6 +581,33 @@ fn train_with<C: QNetworkConfig>(
     result
 }
 
+/// Moves every file and folder of `out` except its lock and earlier archives into
+/// `out/archive-N` (the first free N); `None` when there was nothing to move.
+fn archive_run(out: &Path) -> anyhow::Result<Option<std::path::PathBuf>> {
+    let is_archive =
+        |name: &str| name.strip_prefix("archive-").is_some_and(|n| n.parse::<u64>().is_ok());
+    let mut entries = Vec::new();
+    for e in std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))? {
+        let name = e.with_context(|| format!("reading {}", out.display()))?.file_name();
+        let text = name.to_string_lossy();
+        if text != crate::lock::LOCK_FILE && !is_archive(&text) {
+            entries.push(name);
+        }
+    }
+    if entries.is_empty() {
+        return Ok(None);
+    }
+    let archive =
+        (1..).map(|n| out.join(format!("archive-{n}"))).find(|p| !p.exists()).expect("a free name");
+    crate::fs::create_dir_all(&archive)?;
+    for name in entries {
+        let (from, to) = (out.join(&name), archive.join(&name));
+        std::fs::rename(&from, &to)
+            .with_context(|| format!("moving {} to {}", from.display(), to.display()))?;
+    }
+    Ok(Some(archive))
+}
+
 /// `stored` run to `requested.steps` when `requested` differs from it only by more steps (and the
 /// ε duration, which a config derives from the steps when it does not set it: the run keeps its
 /// own).
@@ -595,6 +625,14 @@ fn train_in<C: QNetworkConfig>(
     out: &Path,
     options: &TrainOptions,
 ) -> anyhow::Result<TrainSummary> {
+    if options.start_over {
+        if let Some(archive) = archive_run(out)? {
+            options.progress.notice(&format!(
+                "moved the earlier run's files into {}; starting afresh",
+                archive.display()
+            ));
+        }
+    }
     let mut extending = false;
     let config_path = out.join(files::CONFIG);
     let ckpt_path = out.join(files::CHECKPOINT);
@@ -659,14 +697,16 @@ fn train_in<C: QNetworkConfig>(
         if has_results && !ckpt_path.exists() {
             bail!(
                 "{} has results but no checkpoint to resume from ({} is missing); nothing was \
-                 changed: start over with another --out",
+                 changed: start over with another --out, or with --start-over (which moves \
+                 the old files into an archive-N folder there)",
                 out.display(),
                 ckpt_path.display()
             );
         }
     } else if has_run {
         bail!(
-            "{} already holds a run; pass --resume to continue it, or choose another --out",
+            "{} already holds a run; pass --resume to continue it, --start-over to move its \
+             files into an archive-N folder there and start again, or choose another --out",
             out.display()
         );
     }

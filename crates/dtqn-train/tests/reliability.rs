@@ -167,3 +167,147 @@ fn a_finished_run_is_extended_by_a_larger_steps() {
     assert!(again.status.success() && !stderr(&again).contains("extending"), "{}", stderr(&again));
     assert_eq!(common::results_without_hours(&short), common::results_without_hours(&long));
 }
+
+/// `--start-over` moves an earlier run's files into `archive-N/` (nothing deleted) and trains
+/// afresh; a second start-over picks the next free N.
+#[test]
+fn start_over_archives_the_old_run_and_trains_afresh() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    assert!(train_cmd(dir.path(), &out, 400, &[]).status().unwrap().success());
+    std::fs::remove_file(out.join("checkpoint.bin")).unwrap();
+    std::fs::remove_file(out.join("finished.json")).unwrap();
+    let before = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    // Without the flag: refused, and the message names the way out.
+    let o = train_cmd(dir.path(), &out, 400, &[]).output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains("--start-over"), "{}", stderr(&o));
+    for n in 1..=2 {
+        let o = train_cmd(dir.path(), &out, 400, &["--start-over"]).output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let archive = out.join(format!("archive-{n}"));
+        assert!(stderr(&o).contains(&archive.display().to_string()), "{}", stderr(&o));
+        assert!(archive.join("config.toml").exists() && archive.join("losses.csv").exists());
+        assert_eq!(steps(&out), vec![0, 200]);
+        assert!(out.join("finished.json").exists());
+    }
+    // The first archive holds the first run's results exactly; no archive went inside another.
+    assert_eq!(std::fs::read_to_string(out.join("archive-1/results.csv")).unwrap(), before);
+    assert!(!out.join("archive-2/archive-1").exists());
+    // It cannot be combined with --resume.
+    assert!(
+        !train_cmd(dir.path(), &out, 400, &["--resume", "--start-over"])
+            .status()
+            .unwrap()
+            .success()
+    );
+}
+
+/// A full disk (simulated with a per-file size limit, so that the first checkpoint cannot be
+/// written): the error names the file, nothing half-written is left, the rows written before it
+/// are intact, and the run can then be started over without losing them.
+#[test]
+fn a_full_disk_at_the_checkpoint_fails_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut cmd = train_cmd(dir.path(), &out, 400, &[]);
+    let args: Vec<String> = std::iter::once(cmd.get_program())
+        .chain(cmd.get_args())
+        .map(|a| a.to_string_lossy().into_owned())
+        .collect();
+    // 64 KiB per file: the CSVs fit, the checkpoint (about 260 KB) does not. SIGXFSZ ignored, so
+    // the write fails with EFBIG as a full disk fails with ENOSPC.
+    let o = Command::new("bash")
+        .args(["-c", "trap '' XFSZ; ulimit -f 64; exec \"$@\"", "bash"])
+        .args(&args)
+        .output()
+        .unwrap();
+    let msg = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{msg}");
+    assert!(msg.contains(&out.join("checkpoint.bin").display().to_string()), "{msg}");
+    let names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!names.iter().any(|n| n.ends_with(".tmp") || n == "finished.json"), "{names:?}");
+    assert_eq!(steps(&out), vec![0]);
+    cmd = train_cmd(dir.path(), &out, 400, &["--resume"]);
+    let o = cmd.output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains("no checkpoint to resume from"));
+    assert!(train_cmd(dir.path(), &out, 400, &["--start-over"]).status().unwrap().success());
+    assert_eq!(steps(&out.join("archive-1")), vec![0]);
+    assert_eq!(steps(&out), vec![0, 200]);
+}
+
+fn pomdp_with(edit: impl Fn(&str) -> String) -> String {
+    let path = common::manifest_dir().join("../dtqn-envs/data/heavenhell_3.pomdp");
+    edit(&std::fs::read_to_string(path).unwrap())
+}
+
+/// Hostile `.pomdp` files (issue items 4 and 10) and sizes beyond the machine (item 5) are refused
+/// by the command line with the file, line or estimate named, exit 1 (no panic, no abort), and no
+/// run directory left behind; `dtqn params` refuses at once too.
+#[test]
+fn hostile_domains_and_sizes_are_refused_before_anything_is_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, Box<dyn Fn(&str) -> String>, &str); 4] = [
+        (
+            "huge",
+            Box::new(|t: &str| t.replace("states: 28", "states: 18446744073709551615")),
+            "more than 100000 states",
+        ),
+        (
+            "big",
+            Box::new(|t: &str| t.replace("states: 28", "states: 100000000")),
+            "more than 100000 states",
+        ),
+        (
+            "discount7",
+            Box::new(|t: &str| t.replace("discount: 0.99", "discount: 7")),
+            "must be in [0, 1]",
+        ),
+        (
+            "nodiscount",
+            Box::new(|t: &str| {
+                t.lines().filter(|l| !l.starts_with("discount")).collect::<Vec<_>>().join("\n")
+            }),
+            "missing `discount`",
+        ),
+    ];
+    for (name, edit, expect) in cases {
+        let file = dir.path().join(format!("{name}.pomdp"));
+        std::fs::write(&file, pomdp_with(edit)).unwrap();
+        let out = dir.path().join(format!("run-{name}"));
+        let o = Command::new(bin())
+            .args(["train", "--steps", "10", "--env"])
+            .arg(format!("pomdp:{}", file.display()))
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let msg = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {msg}");
+        assert!(msg.contains(expect) && msg.contains(&file.display().to_string()), "{name}: {msg}");
+        assert!(!out.exists(), "{name}: a run directory was left");
+    }
+    for (name, toml) in [
+        ("d_model", "[network]\nd_model = 100000\n"),
+        ("buffer", "[train]\nbuffer_capacity = 10000000000000\n"),
+        ("context", "[train]\ncontext_len = 100000000\n"),
+    ] {
+        let cfg = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&cfg, toml).unwrap();
+        for cmd in ["train", "params"] {
+            let out = dir.path().join(format!("run-{name}"));
+            let mut c = Command::new(bin());
+            c.args([cmd, "--env", "gv-memory-5x5", "--config"]).arg(&cfg);
+            if cmd == "train" {
+                c.arg("--out").arg(&out);
+            }
+            let o = c.output().unwrap();
+            let msg = stderr(&o);
+            assert_eq!(o.status.code(), Some(1), "{name} {cmd}: {msg}");
+            assert!(msg.contains("GB of memory"), "{name} {cmd}: {msg}");
+            assert!(!out.exists(), "{name}: a run directory was left");
+        }
+    }
+}

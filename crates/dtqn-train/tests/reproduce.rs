@@ -43,7 +43,7 @@ fn every_id_has_a_plan_at_every_scale() {
             assert_eq!(r.config.steps, 2_000_000, "{id}: the paper's length");
             assert_eq!(r.config.train.prefill_steps, 50_000);
         }
-        for scale in [Scale::Smoke, Scale::Small] {
+        for scale in [Scale::Smoke, Scale::Laptop] {
             plan(&spec, scale, 2, DeviceChoice::Flex, out).unwrap();
         }
     }
@@ -80,6 +80,54 @@ fn dry_run_prints_a_plan_and_an_estimate_for_every_id() {
     let total = out.lines().last().unwrap();
     assert!(total.starts_with("total: ") && total.contains("estimated"), "{total}");
     assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none(), "a dry run writes nothing");
+}
+
+/// At the laptop scale every panel's series share every setting but the network (DQN's window
+/// of one step aside), and each domain has its own row of `scale::LAPTOP`.
+#[test]
+fn laptop_series_of_a_panel_differ_only_in_the_network() {
+    let out = Path::new("/nonexistent");
+    for id in ["fig2", "fig5", "fig6", "fig7", "fig8", "table1"] {
+        let runs = plan(&figure(id).unwrap(), Scale::Laptop, 2, DeviceChoice::Flex, out).unwrap();
+        for r in &runs {
+            let row = dtqn_train::scale::laptop_domain(r.domain).unwrap();
+            assert_eq!(r.config.steps, row.steps, "{id} {}", r.domain);
+            assert_eq!(r.config.train.gamma, row.gamma);
+            let first = runs.iter().find(|o| o.domain == r.domain && o.seed == r.seed).unwrap();
+            let (mut a, mut b) = (r.config.clone(), first.config.clone());
+            for c in [&mut a, &mut b] {
+                c.model = Default::default();
+                c.network = Default::default();
+                c.train.intermediate_q = true;
+                c.train.context_len = row.context_len;
+            }
+            assert_eq!(a, b, "{id} {} {}", r.domain, r.series.key());
+        }
+    }
+}
+
+#[test]
+fn a_domain_filter_keeps_only_those_panels() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let (ok, out, err) = dtqn(&[
+        "reproduce",
+        "fig2",
+        "--dry-run",
+        "--scale",
+        "laptop",
+        "--domain",
+        "gv_memory.5x5.yaml",
+        "--out",
+        d,
+    ]);
+    assert!(ok, "{err}");
+    let runs: Vec<&str> = out.lines().filter(|l| l.starts_with("fig2 ")).collect();
+    assert_eq!(runs.len(), 4 * 3, "{out}");
+    assert!(runs.iter().all(|l| l.starts_with("fig2 gv-memory-5x5 ")), "{out}");
+    let (ok, _, err) =
+        dtqn(&["reproduce", "table1", "--dry-run", "--domain", "car-flag", "--out", d]);
+    assert!(!ok && err.contains("not a panel of table1"), "{err}");
 }
 
 #[test]

@@ -1,0 +1,171 @@
+//! How much compute a reproduction uses: the scales, and the run configuration each gives a
+//! domain and a series. Every series of a figure gets the same settings at a scale; only the
+//! network (or the DTQN variant) differs.
+
+use crate::config::{ExplorationConfig, RunConfig, paper_config};
+use crate::reproduce::SeriesKind;
+use dtqn_model::DtqnConfig;
+
+/// How much compute a reproduction uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Scale {
+    /// Minutes: 1,500 steps, a tiny network, 2 seeds — proves the pipeline.
+    Smoke,
+    /// About 5 minutes a run on one core of a laptop: a small network and per-domain lengths at
+    /// which DTQN learns the tasks it can learn at that budget (docs/results/laptop/), 3 seeds.
+    Laptop,
+    /// The paper: its hyperparameters, 2M steps, 5 seeds.
+    Paper,
+}
+
+/// One domain's settings at the laptop scale (the rest is common to every domain).
+#[derive(Clone, Copy, Debug)]
+pub struct LaptopDomain {
+    /// Registry name.
+    pub domain: &'static str,
+    /// Training steps.
+    pub steps: u64,
+    /// Context length k.
+    pub context_len: usize,
+    /// Discount γ.
+    pub gamma: f32,
+    /// Time limit of training and evaluation episodes (`None`: the domain's own).
+    pub time_limit: Option<u32>,
+}
+
+/// The laptop scale, domain by domain: measured in docs/results/laptop/README.md, where each
+/// choice is explained.
+pub const LAPTOP: [LaptopDomain; 8] = [
+    LaptopDomain {
+        domain: "hallway",
+        steps: 100_000,
+        context_len: 20,
+        gamma: 0.99,
+        time_limit: None,
+    },
+    LaptopDomain {
+        domain: "heavenhell",
+        steps: 100_000,
+        context_len: 20,
+        gamma: 0.9,
+        time_limit: Some(50),
+    },
+    LaptopDomain {
+        domain: "gv-memory-5x5",
+        steps: 100_000,
+        context_len: 20,
+        gamma: 0.99,
+        time_limit: None,
+    },
+    LaptopDomain {
+        domain: "gv-memory-7x7",
+        steps: 100_000,
+        context_len: 20,
+        gamma: 0.99,
+        time_limit: None,
+    },
+    LaptopDomain {
+        domain: "gv-memory-9x9",
+        steps: 100_000,
+        context_len: 20,
+        gamma: 0.99,
+        time_limit: None,
+    },
+    LaptopDomain {
+        domain: "gv-memory-four-rooms-7x7",
+        steps: 100_000,
+        context_len: 20,
+        gamma: 0.99,
+        time_limit: None,
+    },
+    LaptopDomain {
+        domain: "car-flag",
+        steps: 100_000,
+        context_len: 20,
+        gamma: 0.99,
+        time_limit: None,
+    },
+    LaptopDomain {
+        domain: "memory-cards",
+        steps: 100_000,
+        context_len: 50,
+        gamma: 0.99,
+        time_limit: None,
+    },
+];
+
+impl Scale {
+    /// Lowercase name (directory component).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Smoke => "smoke",
+            Self::Laptop => "laptop",
+            Self::Paper => "paper",
+        }
+    }
+
+    /// Seeds used when `--seeds` is not given.
+    pub fn default_seeds(self) -> u64 {
+        match self {
+            Self::Smoke => 2,
+            Self::Laptop => 3,
+            Self::Paper => 5,
+        }
+    }
+
+    /// The run configuration of `series` on `domain` at this scale.
+    pub fn config(self, domain: &str, series: SeriesKind, seed: u64) -> anyhow::Result<RunConfig> {
+        let mut c = paper_config(domain)?;
+        c.seed = seed;
+        match self {
+            Self::Paper => {}
+            Self::Smoke => {
+                c.steps = 1_500;
+                c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..c.network };
+                c.train.prefill_steps = 500;
+                c.train.context_len = 10;
+                c.train.buffer_capacity = 10_000;
+                c.train.lr = 1e-3;
+                c.train.target_update_period = 500;
+                c.exploration = ExplorationConfig::linear(1.0, 0.1, 1_000);
+                c.eval.period = 250;
+                c.eval.episodes = 5;
+                c.eval.max_steps_without_limit = Some(200);
+                c.checkpoint.every_evals = 2;
+            }
+            Self::Laptop => laptop(&mut c)?,
+        }
+        series.apply(&mut c);
+        c.resolve()
+    }
+}
+
+/// The laptop settings of `c`'s domain.
+pub fn laptop_domain(domain: &str) -> anyhow::Result<&'static LaptopDomain> {
+    let name = dtqn_envs::registry::canonical_name(domain)?;
+    LAPTOP.iter().find(|d| d.domain == name).ok_or_else(|| {
+        anyhow::anyhow!("the laptop scale has no settings for `{name}` (only the paper's domains)")
+    })
+}
+
+fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
+    let d = laptop_domain(&c.env.name)?;
+    c.steps = d.steps;
+    if d.time_limit.is_some() {
+        c.env.time_limit = d.time_limit;
+    }
+    c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..c.network };
+    let t = &mut c.train;
+    t.prefill_steps = 5_000;
+    t.context_len = d.context_len;
+    t.buffer_capacity = 100_000;
+    t.lr = 3e-4;
+    t.gamma = d.gamma;
+    t.target_update_period = 1_000;
+    c.exploration = ExplorationConfig::linear(1.0, 0.1, d.steps * 3 / 10);
+    // 40 evaluations: the final success (mean of the last 10) covers the last quarter.
+    c.eval.period = d.steps / 40;
+    c.eval.max_steps_without_limit = Some(200);
+    c.checkpoint.every_evals = 10;
+    Ok(())
+}
