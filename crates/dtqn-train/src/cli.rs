@@ -296,6 +296,11 @@ struct ReproduceArgs {
     /// figure a panel at a time. The figure drawn then has only those panels.
     #[arg(long = "domain", value_name = "DOMAIN")]
     domains: Vec<String>,
+    /// Only this series (repeatable): a network (`dtqn`, `drqn`, `attn`, `dqn`, …) or a DTQN
+    /// variant's directory name (`dtqn-gate`, `dtqn-pos-sin`, …). E.g. `fig2 --series dtqn
+    /// --seeds 5` trains DTQN's five seeds in the tree the figure reads.
+    #[arg(long = "series", value_name = "SERIES")]
+    series: Vec<String>,
     /// No progress lines.
     #[arg(long, short)]
     quiet: bool,
@@ -325,6 +330,7 @@ fn cmd_reproduce(a: ReproduceArgs) -> anyhow::Result<()> {
             raw: a.raw,
             limit: a.limit,
             domains: a.domains,
+            series: a.series,
             quiet: a.quiet,
         },
     )

@@ -661,6 +661,8 @@ pub struct ReproduceOptions {
     pub limit: Option<usize>,
     /// Only these domains (panels) of each figure; empty = all.
     pub domains: Vec<String>,
+    /// Only these series (directory keys: `dtqn`, `drqn`, `dtqn-gate`, …); empty = all.
+    pub series: Vec<String>,
     /// No progress lines.
     pub quiet: bool,
 }
@@ -672,7 +674,7 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
     } else {
         vec![figure(id)?]
     };
-    let specs = only_domains(specs, &o.domains)?;
+    let specs = only_series(only_domains(specs, &o.domains)?, &o.series)?;
     let seeds = o.seeds.unwrap_or(o.scale.default_seeds());
     if seeds == 0 {
         bail!("--seeds must be at least 1");
@@ -730,6 +732,29 @@ fn only_domains(specs: Vec<FigureSpec>, domains: &[String]) -> anyhow::Result<Ve
             }
             s.domains.retain(|d| wanted.iter().any(|w| w == d));
             (!s.domains.is_empty()).then_some(s)
+        })
+        .collect())
+}
+
+/// `specs` with their series restricted to those whose key is in `keys` (as [`only_domains`]).
+fn only_series(specs: Vec<FigureSpec>, keys: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
+    if keys.is_empty() {
+        return Ok(specs);
+    }
+    for k in keys {
+        if !specs.iter().any(|s| s.series.iter().any(|x| x.key() == k.to_ascii_lowercase())) {
+            let ids: Vec<&str> = specs.iter().map(|s| s.id).collect();
+            bail!("--series {k}: not a series of {}", ids.join(", "));
+        }
+    }
+    Ok(specs
+        .into_iter()
+        .filter_map(|mut s| {
+            if s.series.is_empty() {
+                return Some(s);
+            }
+            s.series.retain(|x| keys.iter().any(|k| x.key() == k.to_ascii_lowercase()));
+            (!s.series.is_empty()).then_some(s)
         })
         .collect())
 }

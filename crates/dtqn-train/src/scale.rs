@@ -2,7 +2,7 @@
 //! domain and a series. Every series of a figure gets the same settings at a scale; only the
 //! network (or the DTQN variant) differs.
 
-use crate::config::{ExplorationConfig, RunConfig, paper_config};
+use crate::config::{ExplorationConfig, PrefillMode, RunConfig, paper_config};
 use crate::reproduce::SeriesKind;
 use dtqn_model::DtqnConfig;
 
@@ -18,7 +18,7 @@ pub enum Scale {
     Paper,
 }
 
-/// One domain's settings at the laptop scale (the rest is common to every domain).
+/// One domain's settings at the laptop scale (the rest is common to every domain: [`laptop`]).
 #[derive(Clone, Copy, Debug)]
 pub struct LaptopDomain {
     /// Registry name.
@@ -27,71 +27,33 @@ pub struct LaptopDomain {
     pub steps: u64,
     /// Context length k.
     pub context_len: usize,
-    /// Discount γ.
-    pub gamma: f32,
     /// Time limit of training and evaluation episodes (`None`: the domain's own).
     pub time_limit: Option<u32>,
+    /// Steps between target-network copies.
+    pub target_update_period: u64,
 }
 
-/// The laptop scale, domain by domain: measured in docs/results/laptop/README.md, where each
-/// choice is explained.
+const fn row(
+    domain: &'static str,
+    steps: u64,
+    context_len: usize,
+    time_limit: Option<u32>,
+    target_update_period: u64,
+) -> LaptopDomain {
+    LaptopDomain { domain, steps, context_len, time_limit, target_update_period }
+}
+
+/// The laptop scale, domain by domain. Why each value, and what each gives across seeds:
+/// docs/results/laptop/README.md.
 pub const LAPTOP: [LaptopDomain; 8] = [
-    LaptopDomain {
-        domain: "hallway",
-        steps: 100_000,
-        context_len: 20,
-        gamma: 0.99,
-        time_limit: None,
-    },
-    LaptopDomain {
-        domain: "heavenhell",
-        steps: 100_000,
-        context_len: 20,
-        gamma: 0.9,
-        time_limit: Some(50),
-    },
-    LaptopDomain {
-        domain: "gv-memory-5x5",
-        steps: 100_000,
-        context_len: 20,
-        gamma: 0.99,
-        time_limit: None,
-    },
-    LaptopDomain {
-        domain: "gv-memory-7x7",
-        steps: 100_000,
-        context_len: 20,
-        gamma: 0.99,
-        time_limit: None,
-    },
-    LaptopDomain {
-        domain: "gv-memory-9x9",
-        steps: 100_000,
-        context_len: 20,
-        gamma: 0.99,
-        time_limit: None,
-    },
-    LaptopDomain {
-        domain: "gv-memory-four-rooms-7x7",
-        steps: 100_000,
-        context_len: 20,
-        gamma: 0.99,
-        time_limit: None,
-    },
-    LaptopDomain {
-        domain: "car-flag",
-        steps: 100_000,
-        context_len: 20,
-        gamma: 0.99,
-        time_limit: None,
-    },
-    LaptopDomain {
-        domain: "memory-cards",
-        steps: 100_000,
-        context_len: 50,
-        gamma: 0.99,
-        time_limit: None,
-    },
+    row("hallway", 150_000, 20, None, 1_000),
+    row("heavenhell", 100_000, 20, Some(50), 1_000),
+    row("gv-memory-5x5", 100_000, 20, Some(100), 1_000),
+    row("gv-memory-7x7", 100_000, 20, Some(100), 1_000),
+    row("gv-memory-9x9", 100_000, 20, Some(150), 1_000),
+    row("gv-memory-four-rooms-7x7", 100_000, 20, Some(150), 1_000),
+    row("car-flag", 100_000, 20, None, 1_000),
+    row("memory-cards", 50_000, 50, None, 10_000),
 ];
 
 impl Scale {
@@ -148,6 +110,10 @@ pub fn laptop_domain(domain: &str) -> anyhow::Result<&'static LaptopDomain> {
     })
 }
 
+/// The laptop settings: d_model 32, one layer, 4 heads, 5,000 random prefill steps stored as
+/// training stores them, a 100,000-step buffer, the paper's lr and γ, ε linear 1 → 0.1 over the
+/// first 30 % of the steps, 40 evaluations of 10 episodes (capped at 200 steps where the domain
+/// has no limit), and the domain's row of [`LAPTOP`].
 fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
     let d = laptop_domain(&c.env.name)?;
     c.steps = d.steps;
@@ -157,11 +123,13 @@ fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
     c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..c.network };
     let t = &mut c.train;
     t.prefill_steps = 5_000;
+    // At this budget the prefill is a tenth of the data; the reference's shifted prefill windows
+    // (quirk 11) cost Memory Cards most of its learning (docs/results/laptop/README.md).
+    t.prefill = PrefillMode::Aligned;
     t.context_len = d.context_len;
     t.buffer_capacity = 100_000;
     t.lr = 3e-4;
-    t.gamma = d.gamma;
-    t.target_update_period = 1_000;
+    t.target_update_period = d.target_update_period;
     c.exploration = ExplorationConfig::linear(1.0, 0.1, d.steps * 3 / 10);
     // 40 evaluations: the final success (mean of the last 10) covers the last quarter.
     c.eval.period = d.steps / 40;

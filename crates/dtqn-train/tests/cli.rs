@@ -41,16 +41,17 @@ fn unknown_names_and_bad_values_are_errors() {
         "/no/such.toml",
     );
     let bad = dir.path().join("bad.toml");
+    // Errors in a config file point at its own lines (not at the merged configuration's).
     std::fs::write(&bad, "[train]\nlr = \"fast\"\n").unwrap();
-    assert_error(
-        &["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out],
-        "bad.toml",
-    );
+    let bad_train =
+        ["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out];
+    assert_error(&bad_train, "bad.toml");
+    assert_error(&bad_train, "line 2");
     std::fs::write(&bad, "[trian]\nlr = 0.1\n").unwrap();
-    assert_error(
-        &["train", "--env", "heavenhell", "--config", bad.to_str().unwrap(), "--out", out],
-        "trian",
-    );
+    assert_error(&bad_train, "trian");
+    assert_error(&bad_train, "line 1");
+    std::fs::write(&bad, "seed = 3\n[eval]\nepisodes = 10\nperiod = -5\n").unwrap();
+    assert_error(&bad_train, "line 4");
     assert_error(&["train", "--env", "heavenhell", "--device", "tpu", "--out", out], "tpu");
     assert!(!std::path::Path::new(out).join("results.csv").exists());
 }

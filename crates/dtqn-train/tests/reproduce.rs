@@ -92,7 +92,7 @@ fn laptop_series_of_a_panel_differ_only_in_the_network() {
         for r in &runs {
             let row = dtqn_train::scale::laptop_domain(r.domain).unwrap();
             assert_eq!(r.config.steps, row.steps, "{id} {}", r.domain);
-            assert_eq!(r.config.train.gamma, row.gamma);
+            assert_eq!(r.config.train.target_update_period, row.target_update_period);
             let first = runs.iter().find(|o| o.domain == r.domain && o.seed == r.seed).unwrap();
             let (mut a, mut b) = (r.config.clone(), first.config.clone());
             for c in [&mut a, &mut b] {
@@ -107,7 +107,7 @@ fn laptop_series_of_a_panel_differ_only_in_the_network() {
 }
 
 #[test]
-fn a_domain_filter_keeps_only_those_panels() {
+fn domain_and_series_filters_keep_only_those_runs() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path().to_str().unwrap();
     let (ok, out, err) = dtqn(&[
@@ -128,6 +128,29 @@ fn a_domain_filter_keeps_only_those_panels() {
     let (ok, _, err) =
         dtqn(&["reproduce", "table1", "--dry-run", "--domain", "car-flag", "--out", d]);
     assert!(!ok && err.contains("not a panel of table1"), "{err}");
+    // And a series filter: DTQN's five seeds on one panel, in the tree fig2 reads.
+    let (ok, out, err) = dtqn(&[
+        "reproduce",
+        "fig2",
+        "--dry-run",
+        "--scale",
+        "laptop",
+        "--domain",
+        "hallway",
+        "--series",
+        "dtqn",
+        "--seeds",
+        "5",
+        "--out",
+        d,
+    ]);
+    assert!(ok, "{err}");
+    let runs: Vec<&str> = out.lines().filter(|l| l.starts_with("fig2 ")).collect();
+    assert_eq!(runs.len(), 5, "{out}");
+    assert!(runs.iter().all(|l| l.starts_with("fig2 hallway dtqn dtqn seed=")), "{out}");
+    let (ok, _, err) =
+        dtqn(&["reproduce", "fig2", "--dry-run", "--series", "dtqn-gate", "--out", d]);
+    assert!(!ok && err.contains("not a series of fig2"), "{err}");
 }
 
 #[test]
