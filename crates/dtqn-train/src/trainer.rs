@@ -625,13 +625,13 @@ fn train_in<C: QNetworkConfig>(
     out: &Path,
     options: &TrainOptions,
 ) -> anyhow::Result<TrainSummary> {
-    if options.start_over {
-        if let Some(archive) = archive_run(out)? {
-            options.progress.notice(&format!(
-                "moved the earlier run's files into {}; starting afresh",
-                archive.display()
-            ));
-        }
+    if options.start_over
+        && let Some(archive) = archive_run(out)?
+    {
+        options.progress.notice(&format!(
+            "moved the earlier run's files into {}; starting afresh",
+            archive.display()
+        ));
     }
     let mut extending = false;
     let config_path = out.join(files::CONFIG);

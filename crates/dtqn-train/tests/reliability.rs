@@ -238,6 +238,9 @@ fn a_full_disk_at_the_checkpoint_fails_cleanly() {
     assert_eq!(steps(&out), vec![0, 200]);
 }
 
+/// A change to a `.pomdp` file's text.
+type Edit = Box<dyn Fn(&str) -> String>;
+
 fn pomdp_with(edit: impl Fn(&str) -> String) -> String {
     let path = common::manifest_dir().join("../dtqn-envs/data/heavenhell_3.pomdp");
     edit(&std::fs::read_to_string(path).unwrap())
@@ -249,7 +252,7 @@ fn pomdp_with(edit: impl Fn(&str) -> String) -> String {
 #[test]
 fn hostile_domains_and_sizes_are_refused_before_anything_is_allocated() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, Box<dyn Fn(&str) -> String>, &str); 4] = [
+    let cases: [(&str, Edit, &str); 4] = [
         (
             "huge",
             Box::new(|t: &str| t.replace("states: 28", "states: 18446744073709551615")),

@@ -1,0 +1,153 @@
+//! `dtqn reproduce ID`: every figure and table of the paper from runs, end to end.
+//!
+//! A figure id expands to a plan of runs (domain × network/variant × seed) at a scale; each run
+//! is an independent `dtqn train` process with its resolved config, in a directory keyed by
+//! scale, domain, series and seed, so figures share runs and a re-run skips finished runs and
+//! resumes interrupted ones from their checkpoints. Then the figure is drawn from what the runs
+//! wrote.
+
+//!
+//! Files: [`catalogue`] (what each id draws), [`runner`] (the plan and the processes),
+//! [`draw`] (figures and tables from the runs' files), [`dry_run`] (the plan's estimated time);
+//! the scales are in [`crate::scale`].
+
+pub mod catalogue;
+pub mod draw;
+pub mod dry_run;
+pub mod runner;
+
+pub use crate::scale::Scale;
+pub use catalogue::{FigureKind, FigureSpec, IDS, SeriesKind, figure};
+pub(crate) use draw::domain_title;
+pub use draw::{curve_panels, draw};
+pub use dry_run::measure_step_secs;
+pub use runner::{PlannedRun, execute, plan};
+
+use crate::device::DeviceChoice;
+use anyhow::bail;
+use dry_run::dry_run;
+use dtqn_analysis::Metric;
+use std::path::PathBuf;
+
+/// Options of `dtqn reproduce`.
+#[derive(Clone, Debug)]
+pub struct ReproduceOptions {
+    /// Compute scale.
+    pub scale: Scale,
+    /// Seeds (default: the scale's).
+    pub seeds: Option<u64>,
+    /// Runs at a time.
+    pub jobs: usize,
+    /// Backend of the runs.
+    pub device: DeviceChoice,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Only aggregate and draw.
+    pub plot_only: bool,
+    /// Only print the plan.
+    pub dry_run: bool,
+    /// Write a Slurm job array for the runs into this directory instead of running them.
+    pub emit_slurm: Option<PathBuf>,
+    /// Plot raw evaluations instead of the running means.
+    pub raw: bool,
+    /// Keep only the first N runs of each plan.
+    pub limit: Option<usize>,
+    /// Only these domains (panels) of each figure; empty = all.
+    pub domains: Vec<String>,
+    /// Only these series (directory keys: `dtqn`, `drqn`, `dtqn-gate`, …); empty = all.
+    pub series: Vec<String>,
+    /// No progress lines.
+    pub quiet: bool,
+}
+
+/// `dtqn reproduce ID`.
+pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
+    let specs: Vec<FigureSpec> = if id.eq_ignore_ascii_case("all") {
+        IDS.iter().filter(|i| **i != "all").map(|i| figure(i)).collect::<anyhow::Result<_>>()?
+    } else {
+        vec![figure(id)?]
+    };
+    let specs = only_series(only_domains(specs, &o.domains)?, &o.series)?;
+    let seeds = o.seeds.unwrap_or(o.scale.default_seeds());
+    if seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    let mut plans = Vec::new();
+    for spec in &specs {
+        let mut runs = plan(spec, o.scale, seeds, o.device, &o.out)?;
+        if let Some(n) = o.limit {
+            runs.truncate(n);
+        }
+        plans.push(runs);
+    }
+    if o.dry_run {
+        return dry_run(&specs, &plans, o);
+    }
+    if let Some(dir) = &o.emit_slurm {
+        let all: Vec<&PlannedRun> = plans.iter().flatten().collect();
+        return crate::slurm::emit(&all, dir);
+    }
+    for (spec, runs) in specs.iter().zip(&plans) {
+        if !o.plot_only {
+            execute(runs, o.jobs, o.quiet)?;
+        }
+        let metric = if o.raw { Metric::Success } else { Metric::MeanSuccess };
+        let files = draw(spec, o.scale, runs, metric, &o.out)?;
+        for f in files {
+            println!("wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
+/// `specs` with their panels restricted to `domains` (registry names or aliases); every domain
+/// must be a panel of some figure asked for, and a figure left without panels is dropped unless
+/// it has none to begin with (fig3, table2).
+fn only_domains(specs: Vec<FigureSpec>, domains: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
+    if domains.is_empty() {
+        return Ok(specs);
+    }
+    let wanted: Vec<String> = domains
+        .iter()
+        .map(|d| dtqn_envs::registry::canonical_name(d).map_err(anyhow::Error::from))
+        .collect::<anyhow::Result<_>>()?;
+    for w in &wanted {
+        if !specs.iter().any(|s| s.domains.contains(&w.as_str())) {
+            let ids: Vec<&str> = specs.iter().map(|s| s.id).collect();
+            bail!("--domain {w}: not a panel of {}", ids.join(", "));
+        }
+    }
+    Ok(specs
+        .into_iter()
+        .filter_map(|mut s| {
+            if s.domains.is_empty() {
+                return Some(s);
+            }
+            s.domains.retain(|d| wanted.iter().any(|w| w == d));
+            (!s.domains.is_empty()).then_some(s)
+        })
+        .collect())
+}
+
+/// `specs` with their series restricted to those whose key is in `keys` (as [`only_domains`]).
+fn only_series(specs: Vec<FigureSpec>, keys: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
+    if keys.is_empty() {
+        return Ok(specs);
+    }
+    for k in keys {
+        if !specs.iter().any(|s| s.series.iter().any(|x| x.key() == k.to_ascii_lowercase())) {
+            let ids: Vec<&str> = specs.iter().map(|s| s.id).collect();
+            bail!("--series {k}: not a series of {}", ids.join(", "));
+        }
+    }
+    Ok(specs
+        .into_iter()
+        .filter_map(|mut s| {
+            if s.series.is_empty() {
+                return Some(s);
+            }
+            s.series.retain(|x| keys.iter().any(|k| x.key() == k.to_ascii_lowercase()));
+            (!s.series.is_empty()).then_some(s)
+        })
+        .collect())
+}

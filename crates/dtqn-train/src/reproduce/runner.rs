@@ -1,0 +1,149 @@
+//! A figure's plan of runs and the process runner that trains them, `jobs` at a time.
+
+use super::catalogue::{FigureKind, FigureSpec, SeriesKind};
+use crate::config::RunConfig;
+use crate::device::DeviceChoice;
+use crate::scale::Scale;
+use anyhow::{Context, bail};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// One planned run.
+#[derive(Clone, Debug)]
+pub struct PlannedRun {
+    /// Domain.
+    pub domain: &'static str,
+    /// Series.
+    pub series: SeriesKind,
+    /// Seed.
+    pub seed: u64,
+    /// Its resolved configuration.
+    pub config: RunConfig,
+    /// Its directory.
+    pub dir: PathBuf,
+}
+
+/// The runs `spec` needs at `scale` with `seeds` seeds (1..=seeds), under `out`.
+pub fn plan(
+    spec: &FigureSpec,
+    scale: Scale,
+    seeds: u64,
+    device: DeviceChoice,
+    out: &Path,
+) -> anyhow::Result<Vec<PlannedRun>> {
+    let mut runs = Vec::new();
+    if matches!(spec.kind, FigureKind::Gridverse | FigureKind::Hyperparameters) {
+        return Ok(runs);
+    }
+    // Attention and position figures read one trained agent per domain (seed 1).
+    let seeds =
+        if matches!(spec.kind, FigureKind::Attention | FigureKind::Positions) { 1 } else { seeds };
+    for &domain in &spec.domains {
+        for &series in &spec.series {
+            for seed in 1..=seeds {
+                let mut config = scale.config(domain, series, seed)?;
+                config.device = device;
+                let dir = out
+                    .join("runs")
+                    .join(scale.name())
+                    .join(domain)
+                    .join(series.key())
+                    .join(format!("seed-{seed}"));
+                runs.push(PlannedRun { domain, series, seed, config, dir });
+            }
+        }
+    }
+    Ok(runs)
+}
+
+/// Whether a `dtqn train` holds `dir` (its run-directory lock).
+fn held_by_live_process(dir: &Path) -> bool {
+    crate::lock::RunLock::is_held(dir)
+}
+
+pub(crate) fn is_finished(dir: &Path) -> bool {
+    dir.join(crate::trainer::files::FINISHED).exists()
+}
+
+/// Runs every unfinished run, `jobs` at a time, as `dtqn train` child processes (the current
+/// executable). Finished runs are skipped; interrupted ones resume from their checkpoints.
+pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<()> {
+    let exe = std::env::current_exe().context("locating the dtqn executable")?;
+    let todo: Vec<&PlannedRun> = runs.iter().filter(|r| !is_finished(&r.dir)).collect();
+    let skipped = runs.len() - todo.len();
+    if !quiet {
+        eprintln!(
+            "{} runs: {} already finished, {} to run ({} at a time)",
+            runs.len(),
+            skipped,
+            todo.len(),
+            jobs
+        );
+    }
+    let mut pending: std::collections::VecDeque<&PlannedRun> = todo.into_iter().collect();
+    let mut active: Vec<(std::process::Child, &PlannedRun, Instant)> = Vec::new();
+    let mut done = skipped;
+    let mut failures = Vec::new();
+    loop {
+        let mut deferred = 0;
+        while active.len() < jobs.max(1) && deferred < pending.len() {
+            let Some(run) = pending.pop_front() else { break };
+            // A run still trained by an earlier, killed `reproduce` (its orphaned child) is
+            // waited for, not started twice.
+            if held_by_live_process(&run.dir) {
+                pending.push_back(run);
+                deferred += 1;
+                continue;
+            }
+            std::fs::create_dir_all(&run.dir)
+                .with_context(|| format!("creating {}", run.dir.display()))?;
+            let requested = run.dir.join("requested.toml");
+            crate::fs::write(&requested, run.config.to_toml())?;
+            let log = crate::fs::create(run.dir.join("train.log"))?;
+            let child = std::process::Command::new(&exe)
+                .args(["train", "--env", &run.config.env.name, "--config"])
+                .arg(&requested)
+                .arg("--out")
+                .arg(&run.dir)
+                .args(["--resume", "--quiet"])
+                .stdout(log.try_clone()?)
+                .stderr(log)
+                .spawn()
+                .context("starting dtqn train")?;
+            active.push((child, run, Instant::now()));
+        }
+        if active.is_empty() && !pending.is_empty() {
+            std::thread::sleep(Duration::from_millis(500));
+            continue;
+        }
+        if active.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        let mut i = 0;
+        while i < active.len() {
+            if let Some(status) = active[i].0.try_wait()? {
+                let (_, run, started) = active.remove(i);
+                done += 1;
+                let what = format!("{} {} seed {}", run.domain, run.series.key(), run.seed);
+                if status.success() {
+                    if !quiet {
+                        eprintln!(
+                            "[{done}/{}] {what}: {:.0} s",
+                            runs.len(),
+                            started.elapsed().as_secs_f64()
+                        );
+                    }
+                } else {
+                    failures.push(format!("{what} (see {})", run.dir.join("train.log").display()));
+                }
+            } else {
+                i += 1;
+            }
+        }
+    }
+    if !failures.is_empty() {
+        bail!("{} runs failed: {}", failures.len(), failures.join("; "));
+    }
+    Ok(())
+}
