@@ -301,6 +301,11 @@ struct ReproduceArgs {
     /// --seeds 5` trains DTQN's five seeds in the tree the figure reads.
     #[arg(long = "series", value_name = "SERIES")]
     series: Vec<String>,
+    /// Also copy each run's small files (config.toml, results.csv, losses.csv, finished.json;
+    /// never checkpoints) and the figure into DIR, laid out as under --out, so that
+    /// `reproduce ID --plot-only --out DIR` redraws it elsewhere (e.g. from a commit).
+    #[arg(long, value_name = "DIR")]
+    export: Option<PathBuf>,
     /// No progress lines.
     #[arg(long, short)]
     quiet: bool,
@@ -331,6 +336,7 @@ fn cmd_reproduce(a: ReproduceArgs) -> anyhow::Result<()> {
             limit: a.limit,
             domains: a.domains,
             series: a.series,
+            export: a.export,
             quiet: a.quiet,
         },
     )

@@ -17,6 +17,7 @@ pub mod parity_update;
 pub mod progress;
 pub mod render;
 pub mod reproduce;
+pub mod run_dir;
 pub mod runplot;
 pub mod scale;
 pub mod schedule;

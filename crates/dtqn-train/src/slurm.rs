@@ -23,7 +23,7 @@ pub fn emit(runs: &[&PlannedRun], dir: &Path) -> anyhow::Result<()> {
             continue;
         }
         crate::fs::create_dir_all(&run.dir)?;
-        let cfg = run.dir.join("requested.toml");
+        let cfg = run.dir.join(crate::run_dir::REQUESTED);
         crate::fs::write(&cfg, run.config.to_toml())?;
         writeln!(
             manifest,

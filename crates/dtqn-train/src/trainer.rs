@@ -30,19 +30,8 @@ use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// File names inside a run directory.
-pub mod files {
-    /// The resolved configuration.
-    pub const CONFIG: &str = "config.toml";
-    /// One row per evaluation.
-    pub const RESULTS: &str = "results.csv";
-    /// One row per evaluation period.
-    pub const LOSSES: &str = "losses.csv";
-    /// The latest checkpoint.
-    pub const CHECKPOINT: &str = "checkpoint.bin";
-    /// Written when the run completed.
-    pub const FINISHED: &str = "finished.json";
-}
+/// File names inside a run directory (kept here under their old path).
+pub use crate::run_dir as files;
 
 /// How to start.
 #[derive(Clone, Debug, Default)]

@@ -204,6 +204,31 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     assert!(err.contains("6 runs: 5 already finished, 1 to run"), "{err}");
     assert!(run.join("finished.json").exists());
 
+    // --export copies the small files and the figure, never a checkpoint; the copy redraws the
+    // same figure with --plot-only.
+    let export = dir.path().join("export");
+    let (ok, stdout, err) = dtqn(&[
+        "reproduce",
+        "fig9",
+        "--plot-only",
+        "--out",
+        out,
+        "--export",
+        export.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("exported 27 files"), "{stdout}"); // 6 runs × 4 files + 3 figure files
+    let copied = export.join("runs/smoke/gv-memory-5x5/dqn/seed-1");
+    for f in ["config.toml", "results.csv", "losses.csv", "finished.json"] {
+        assert!(copied.join(f).exists(), "{f}");
+    }
+    assert!(!copied.join("checkpoint.bin").exists() && run.join("checkpoint.bin").exists());
+    let before = std::fs::read_to_string(export.join("fig9/fig9.csv")).unwrap();
+    let (ok, _, err) =
+        dtqn(&["reproduce", "fig9", "--plot-only", "--out", export.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert_eq!(std::fs::read_to_string(export.join("fig9/fig9.csv")).unwrap(), before);
+
     // `dtqn plot` on the same directories.
     let dirs: Vec<String> = ["dtqn", "drqn"]
         .iter()

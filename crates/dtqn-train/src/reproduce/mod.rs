@@ -24,10 +24,10 @@ pub use dry_run::measure_step_secs;
 pub use runner::{PlannedRun, execute, plan};
 
 use crate::device::DeviceChoice;
-use anyhow::bail;
+use anyhow::{Context, bail};
 use dry_run::dry_run;
 use dtqn_analysis::Metric;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Options of `dtqn reproduce`.
 #[derive(Clone, Debug)]
@@ -58,6 +58,8 @@ pub struct ReproduceOptions {
     pub series: Vec<String>,
     /// No progress lines.
     pub quiet: bool,
+    /// Also copy each run's small files and the figure into this directory.
+    pub export: Option<PathBuf>,
 }
 
 /// `dtqn reproduce ID`.
@@ -93,11 +95,45 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
         }
         let metric = if o.raw { Metric::Success } else { Metric::MeanSuccess };
         let files = draw(spec, o.scale, runs, metric, &o.out)?;
-        for f in files {
+        for f in &files {
             println!("wrote {}", f.display());
+        }
+        if let Some(dest) = &o.export {
+            let n = export(runs, &files, &o.out, dest)?;
+            println!("exported {n} files to {}", dest.display());
         }
     }
     Ok(())
+}
+
+/// Copies what `runs` wrote that a figure needs ([`crate::run_dir::SMALL_FILES`]; never
+/// checkpoints) and the drawn `files` from under `out` to the same places under `dest`, so that
+/// `reproduce ID --plot-only --out DEST` redraws the figure from the copy. Returns the number of
+/// files copied.
+fn export(
+    runs: &[PlannedRun],
+    files: &[PathBuf],
+    out: &Path,
+    dest: &Path,
+) -> anyhow::Result<usize> {
+    let mut copied = 0;
+    let run_files = runs
+        .iter()
+        .flat_map(|r| crate::run_dir::SMALL_FILES.iter().map(move |f| r.dir.join(f)))
+        .filter(|p| p.exists());
+    for from in run_files.chain(files.iter().cloned()) {
+        let rel = from
+            .strip_prefix(out)
+            .with_context(|| format!("{} is not under --out {}", from.display(), out.display()))?;
+        let to = dest.join(rel);
+        if let Some(parent) = to.parent() {
+            crate::fs::create_dir_all(parent)?;
+        }
+        std::fs::copy(&from, &to)
+            .with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
+        copied += 1;
+    }
+    Ok(copied)
 }
 
 /// `specs` with their panels restricted to `domains` (registry names or aliases); every domain

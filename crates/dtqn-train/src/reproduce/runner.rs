@@ -97,9 +97,9 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
             }
             std::fs::create_dir_all(&run.dir)
                 .with_context(|| format!("creating {}", run.dir.display()))?;
-            let requested = run.dir.join("requested.toml");
+            let requested = run.dir.join(crate::run_dir::REQUESTED);
             crate::fs::write(&requested, run.config.to_toml())?;
-            let log = crate::fs::create(run.dir.join("train.log"))?;
+            let log = crate::fs::create(run.dir.join(crate::run_dir::TRAIN_LOG))?;
             let child = std::process::Command::new(&exe)
                 .args(["train", "--env", &run.config.env.name, "--config"])
                 .arg(&requested)
@@ -135,7 +135,10 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
                         );
                     }
                 } else {
-                    failures.push(format!("{what} (see {})", run.dir.join("train.log").display()));
+                    failures.push(format!(
+                        "{what} (see {})",
+                        run.dir.join(crate::run_dir::TRAIN_LOG).display()
+                    ));
                 }
             } else {
                 i += 1;
