@@ -144,20 +144,22 @@ impl RunningMean {
 #[derive(Debug, thiserror::Error)]
 pub enum SchemaError {
     /// The file could not be read or written.
-    #[error("{path}: {source}")]
+    // The cause is part of the message and deliberately not a `source()`: error chains printed
+    // with `{:#}` would show it twice.
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A row does not fit the schema.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Csv {
         /// The file.
         path: String,
         /// The cause.
-        source: csv::Error,
+        cause: csv::Error,
     },
     /// The file parses but cannot be plotted as a learning curve.
     #[error("{path}: {message}")]
@@ -207,18 +209,18 @@ pub fn read_eval_log(path: &Path, reference: bool) -> Result<Vec<EvalRecord>, Sc
 pub fn read_csv<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, SchemaError> {
     let p = path.display().to_string();
     let mut reader = csv::Reader::from_path(path)
-        .map_err(|source| SchemaError::Csv { path: p.clone(), source })?;
+        .map_err(|cause| SchemaError::Csv { path: p.clone(), cause })?;
     reader
         .deserialize()
         .collect::<Result<Vec<T>, _>>()
-        .map_err(|source| SchemaError::Csv { path: p, source })
+        .map_err(|cause| SchemaError::Csv { path: p, cause })
 }
 
 /// Rewrites a CSV file keeping the header and the rows whose `step` column is ≤ `step`
 /// (used on resume to drop rows written after the checkpoint). Missing files are left alone.
 pub fn truncate_csv_after_step(path: &Path, step: u64) -> Result<(), SchemaError> {
     let p = path.display().to_string();
-    let io = |source| SchemaError::Io { path: p.clone(), source };
+    let io = |cause| SchemaError::Io { path: p.clone(), cause };
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),

@@ -345,6 +345,11 @@ fn plot_and_conformance_refuse_files_with_nothing_to_show() {
     std::fs::write(run.join("results.csv"), format!("{header}0,1,0,1,0,1,0,1\n0,1,0,1,0,1,0,1\n"))
         .unwrap();
     assert_error(&["plot", run_s, "--out", stem_s], "line 3: step 0 does not follow step 0");
+    // A row that does not fit the schema: the cause is printed once, with the file.
+    std::fs::write(run.join("results.csv"), "step,success_rate\n0,0.5\n").unwrap();
+    let (ok, _, err) = dtqn(&["plot", run_s, "--out", stem_s]);
+    assert!(!ok && err.contains("results.csv"), "{err}");
+    assert_eq!(err.matches("missing field `return`").count(), 1, "{err}");
     assert!(!stem.with_extension("png").exists(), "nothing drawn");
     let empty = dir.path().join("empty.jsonl");
     std::fs::write(&empty, "").unwrap();
