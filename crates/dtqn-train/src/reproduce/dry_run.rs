@@ -6,10 +6,14 @@ use super::catalogue::FigureSpec;
 use super::runner::{PlannedRun, is_finished};
 use crate::config::RunConfig;
 
+/// Training steps a dry run times per distinct configuration (medians of these).
+const TIMED_STEPS: u64 = 30;
+
 /// Seconds one training step of `cfg` takes here (`dtqn bench`'s medians of acting, the
-/// environment step, sampling and the update, over a few steps), for `--dry-run` estimates.
+/// environment step, sampling and the update, over [`TIMED_STEPS`] steps), for `--dry-run`
+/// estimates.
 pub fn measure_step_secs(cfg: &RunConfig) -> anyhow::Result<f64> {
-    let r = crate::trainer::bench(cfg, 5, cfg.train.batch_size as u64)?;
+    let r = crate::trainer::bench(cfg, TIMED_STEPS, cfg.train.batch_size as u64)?;
     Ok((r.update_ms_median + r.sample_ms_median + r.act_ms_median + r.env_ms_median) / 1e3)
 }
 
@@ -29,38 +33,35 @@ pub(super) fn dry_run(
         }
         for r in runs {
             let c = &r.config;
+            let finished = is_finished(&r.dir);
+            let new = seen.insert(r.dir.clone()) && !finished;
+            let mut estimate = String::new();
+            if new {
+                // Runs that differ only by their seed take the same time: one timing for them.
+                let key = RunConfig { seed: 0, ..c.clone() }.to_toml();
+                let secs = match speed.get(&key) {
+                    Some(s) => *s,
+                    None => {
+                        let s = measure_step_secs(c)?;
+                        speed.insert(key, s);
+                        s
+                    }
+                };
+                total_steps += c.steps + c.train.prefill_steps;
+                total_secs += secs * c.steps as f64;
+                estimate = format!(" estimate={:.1}min", secs * c.steps as f64 / 60.0);
+            }
             println!(
-                "{} {} {} {} seed={} steps={}{}",
+                "{} {} {} {} seed={} steps={}{}{}",
                 spec.id,
                 r.domain,
                 c.model.name(),
                 r.series.key(),
                 r.seed,
                 c.steps,
-                if is_finished(&r.dir) { " (finished)" } else { "" }
+                if finished { " (finished)" } else { "" },
+                estimate
             );
-            if !seen.insert(r.dir.clone()) || is_finished(&r.dir) {
-                continue;
-            }
-            // Update time depends on the network and the window, hardly on the domain.
-            let key = format!(
-                "{}/{:?}/{:?}/{}/{}",
-                c.model.name(),
-                c.network,
-                c.baselines,
-                c.train.context_len,
-                c.train.batch_size
-            );
-            let secs = match speed.get(&key) {
-                Some(s) => *s,
-                None => {
-                    let s = measure_step_secs(c)?;
-                    speed.insert(key, s);
-                    s
-                }
-            };
-            total_steps += c.steps + c.train.prefill_steps;
-            total_secs += secs * c.steps as f64;
         }
     }
     let hours = total_secs / 3600.0;
