@@ -6,15 +6,17 @@ use super::catalogue::FigureSpec;
 use super::runner::{PlannedRun, is_finished};
 use crate::config::RunConfig;
 
-/// Training steps a dry run times per distinct configuration (medians of these).
-const TIMED_STEPS: u64 = 30;
+/// Training steps a dry run times per distinct configuration.
+const TIMED_STEPS: u64 = 60;
 
-/// Seconds one training step of `cfg` takes here (`dtqn bench`'s medians of acting, the
-/// environment step, sampling and the update, over [`TIMED_STEPS`] steps), for `--dry-run`
-/// estimates.
+/// Seconds one training step of `cfg` takes here: the mean over [`TIMED_STEPS`] steps of the real
+/// loop (`dtqn bench`: acting, the environment, sampling, the update and the target copies), for
+/// `--dry-run` estimates. The mean, not the median: a run's time is the sum of its steps, and the
+/// medians of the phases missed a quarter of it on the laptop scale. Measured on an idle machine
+/// it is the time of one run per core; other work running meanwhile inflates it.
 pub fn measure_step_secs(cfg: &RunConfig) -> anyhow::Result<f64> {
     let r = crate::trainer::bench(cfg, TIMED_STEPS, cfg.train.batch_size as u64)?;
-    Ok((r.update_ms_median + r.sample_ms_median + r.act_ms_median + r.env_ms_median) / 1e3)
+    Ok(1.0 / r.steps_per_s)
 }
 
 pub(super) fn dry_run(
@@ -66,7 +68,7 @@ pub(super) fn dry_run(
     }
     let hours = total_secs / 3600.0;
     println!(
-        "total: {} distinct unfinished runs, {} environment steps, estimated {:.1} h of one core ({:.1} h with --jobs {}); estimate = one training step timed here (dtqn bench) × steps, evaluations not included",
+        "total: {} distinct unfinished runs, {} environment steps, estimated {:.1} h of one core ({:.1} h with --jobs {}); estimate = the mean training step timed here (dtqn bench, 60 steps) × steps, evaluations not included; run it on an idle machine",
         seen.len(),
         total_steps,
         hours,
