@@ -100,16 +100,24 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
         }
         if let Some(dest) = &o.export {
             let n = export(runs, &files, &o.out, dest)?;
+            let unfinished = runs.iter().filter(|r| !runner::is_finished(&r.dir)).count();
             println!("exported {n} files to {}", dest.display());
+            if unfinished > 0 {
+                println!(
+                    "{unfinished} unfinished runs were not exported (a copy without their \
+                     checkpoints could not be resumed)"
+                );
+            }
         }
     }
     Ok(())
 }
 
-/// Copies what `runs` wrote that a figure needs ([`crate::run_dir::SMALL_FILES`]; never
-/// checkpoints) and the drawn `files` from under `out` to the same places under `dest`, so that
-/// `reproduce ID --plot-only --out DEST` redraws the figure from the copy. Returns the number of
-/// files copied.
+/// Copies what the finished ones of `runs` wrote that a figure needs
+/// ([`crate::run_dir::SMALL_FILES`]; never checkpoints) and the drawn `files` from under `out` to
+/// the same places under `dest`, so that `reproduce ID --plot-only --out DEST` redraws the figure
+/// from the copy and `reproduce ID --out DEST` skips those runs. Returns the number of files
+/// copied.
 fn export(
     runs: &[PlannedRun],
     files: &[PathBuf],
@@ -119,6 +127,7 @@ fn export(
     let mut copied = 0;
     let run_files = runs
         .iter()
+        .filter(|r| runner::is_finished(&r.dir))
         .flat_map(|r| crate::run_dir::SMALL_FILES.iter().map(move |f| r.dir.join(f)))
         .filter(|p| p.exists());
     for from in run_files.chain(files.iter().cloned()) {
