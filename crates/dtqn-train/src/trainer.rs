@@ -280,14 +280,33 @@ impl<N: QNetwork> Loop<N> {
         Ok(())
     }
 
-    /// One update on a sampled batch (none until the buffer can sample); a non-finite gradient
-    /// norm is an error naming `step`, as the reference's `clip_grad_norm_(...,
-    /// error_if_nonfinite=True)` raises one.
-    fn update(&mut self, step: u64) -> anyhow::Result<()> {
-        if let Some(batch) = self.sample_batch() {
+    /// One training step, the one `train` runs and `dtqn bench` times: act (the ε draw first;
+    /// window networks skip the forward on random steps), step the environment and store the
+    /// transition, anneal ε, one update on a sampled batch (none until the buffer can sample),
+    /// and the target copy on its period. A non-finite gradient norm is an error naming `step`,
+    /// as the reference's `clip_grad_norm_(..., error_if_nonfinite=True)` raises one.
+    fn train_step(&mut self, step: u64) -> anyhow::Result<StepTimes> {
+        let t0 = Instant::now();
+        let a = self.choose_action();
+        let t1 = Instant::now();
+        self.env_step(a)?;
+        self.epsilon.anneal();
+        let t2 = Instant::now();
+        let batch = self.sample_batch();
+        let t3 = Instant::now();
+        if let Some(batch) = batch {
             self.apply_update(&batch, step)?;
         }
-        Ok(())
+        let t4 = Instant::now();
+        if step % self.cfg.train.target_update_period == 0 {
+            self.target = self.policy.valid();
+        }
+        Ok(StepTimes {
+            act: (t1 - t0).as_secs_f64(),
+            env: (t2 - t1).as_secs_f64(),
+            sample: (t3 - t2).as_secs_f64(),
+            update: (t4 - t3).as_secs_f64(),
+        })
     }
 
     /// Samples a batch of windows and makes its tensors (`None` until the buffer can sample).
@@ -785,14 +804,7 @@ fn train_in<C: QNetworkConfig>(
     let loop_start = Instant::now();
     let mut last_success = None;
     for step in first_step..steps {
-        // Act: the ε draw comes first; window networks skip the forward on random steps.
-        let a = lp.choose_action();
-        lp.env_step(a)?;
-        lp.epsilon.anneal();
-        lp.update(step)?;
-        if step % lp.cfg.train.target_update_period == 0 {
-            lp.target = lp.policy.valid();
-        }
+        lp.train_step(step)?;
         if step % lp.cfg.eval.period == 0 {
             let record = lp.evaluate_and_log(step)?;
             bar.evaluation(&record, lp.epsilon.value());
@@ -823,6 +835,14 @@ fn train_in<C: QNetworkConfig>(
     crate::write_atomically(&finished, serde_json::to_string_pretty(&summary)?.as_bytes())?;
     options.progress.note(&format!("done: results in {}", out.join(files::RESULTS).display()));
     Ok(TrainSummary { evaluations, already_finished: false })
+}
+
+/// Seconds each phase of one training step took.
+struct StepTimes {
+    act: f64,
+    env: f64,
+    sample: f64,
+    update: f64,
 }
 
 /// What `dtqn bench` measured on the real training loop.
@@ -943,25 +963,11 @@ impl<N: QNetwork> Loop<N> {
         let (mut act, mut env, mut sample, mut update) = (vec![], vec![], vec![], vec![]);
         let start = Instant::now();
         for step in 0..steps {
-            let t0 = Instant::now();
-            let a = self.choose_action();
-            let t1 = Instant::now();
-            self.env_step(a)?;
-            self.epsilon.anneal();
-            let t2 = Instant::now();
-            let batch = self.sample_batch();
-            let t3 = Instant::now();
-            if let Some(batch) = batch {
-                self.apply_update(&batch, step)?;
-            }
-            let t4 = Instant::now();
-            if step % self.cfg.train.target_update_period == 0 {
-                self.target = self.policy.valid();
-            }
-            act.push((t1 - t0).as_secs_f64());
-            env.push((t2 - t1).as_secs_f64());
-            sample.push((t3 - t2).as_secs_f64());
-            update.push((t4 - t3).as_secs_f64());
+            let t = self.train_step(step)?;
+            act.push(t.act);
+            env.push(t.env);
+            sample.push(t.sample);
+            update.push(t.update);
         }
         let secs = start.elapsed().as_secs_f64();
         Ok(BenchReport {
