@@ -448,6 +448,40 @@ impl<N: QNetwork> Loop<N> {
             replay: self.replay.clone(),
         })
     }
+
+    /// Puts the loop in the state [`Self::snapshot`] saved (the inverse of it); returns the last
+    /// step done. The checkpoint's replay buffer must fit this configuration.
+    fn restore(&mut self, snap: Snapshot) -> anyhow::Result<u64> {
+        self.policy = load_module(self.policy.clone(), snap.policy)?;
+        self.target = load_module(self.target.clone(), snap.target)?;
+        // A fresh optimizer, as `new` makes it, given the saved state.
+        self.optimizer = optimizer(&self.cfg.train)
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(snap.optimizer))
+            .map_err(|e| anyhow::anyhow!("checkpoint optimizer: {e:?}"))?;
+        let parse = |s: &str| {
+            serde_json::from_str::<serde_json::Value>(s).context("checkpoint environment state")
+        };
+        self.env.load_state(&parse(&snap.env_state)?)?;
+        self.eval_env.load_state(&parse(&snap.eval_env_state)?)?;
+        if snap.replay.context_len() != self.cfg.train.context_len
+            || snap.replay.obs_dim() != self.obs_dim
+        {
+            bail!("checkpoint replay buffer does not fit the configuration");
+        }
+        self.replay = snap.replay;
+        self.eval_env_seeded = snap.eval_env_seeded;
+        self.explore_rng = snap.explore_rng;
+        self.replay_rng = snap.replay_rng;
+        self.epsilon = snap.epsilon;
+        self.act_state =
+            serde_json::from_str(&snap.episode.act_state).context("checkpoint acting state")?;
+        self.episode = snap.episode;
+        self.eval_means = snap.eval_means;
+        self.evals_done = snap.evals_done;
+        self.loss_means = snap.loss_means;
+        self.hours_before = snap.hours;
+        Ok(snap.step_done)
+    }
 }
 
 impl<N: QNetwork> Loop<N> {
@@ -732,38 +766,11 @@ fn train_in<C: QNetworkConfig>(
         if !same_run {
             bail!("checkpoint {} belongs to a different configuration", ckpt_path.display());
         }
-        lp.policy = load_module(lp.policy, snap.policy)?;
-        lp.target = load_module(lp.target, snap.target)?;
-        lp.optimizer = lp
-            .optimizer
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(snap.optimizer))
-            .map_err(|e| anyhow::anyhow!("checkpoint optimizer: {e:?}"))?;
-        let parse = |s: &str| {
-            serde_json::from_str::<serde_json::Value>(s).context("checkpoint environment state")
-        };
-        lp.env.load_state(&parse(&snap.env_state)?)?;
-        lp.eval_env.load_state(&parse(&snap.eval_env_state)?)?;
-        if snap.replay.context_len() != lp.cfg.train.context_len
-            || snap.replay.obs_dim() != lp.obs_dim
-        {
-            bail!("checkpoint replay buffer does not fit the configuration");
-        }
-        lp.replay = snap.replay;
-        lp.eval_env_seeded = snap.eval_env_seeded;
-        lp.explore_rng = snap.explore_rng;
-        lp.replay_rng = snap.replay_rng;
-        lp.epsilon = snap.epsilon;
-        lp.act_state =
-            serde_json::from_str(&snap.episode.act_state).context("checkpoint acting state")?;
-        lp.episode = snap.episode;
-        lp.eval_means = snap.eval_means;
-        lp.evals_done = snap.evals_done;
-        lp.loss_means = snap.loss_means;
-        lp.hours_before = snap.hours;
-        first_step = snap.step_done + 1;
-        truncate_csv_after_step(&out.join(files::RESULTS), snap.step_done)?;
-        truncate_csv_after_step(&out.join(files::LOSSES), snap.step_done)?;
-        options.progress.note(&format!("resuming {} after step {}", out.display(), snap.step_done));
+        let step_done = lp.restore(snap)?;
+        first_step = step_done + 1;
+        truncate_csv_after_step(&out.join(files::RESULTS), step_done)?;
+        truncate_csv_after_step(&out.join(files::LOSSES), step_done)?;
+        options.progress.note(&format!("resuming {} after step {step_done}", out.display()));
     } else {
         // A fresh start (also after a kill before the first checkpoint): clear partial output.
         for f in [files::RESULTS, files::LOSSES, files::CHECKPOINT] {
