@@ -110,46 +110,30 @@ fn laptop_series_of_a_panel_differ_only_in_the_network() {
 fn domain_and_series_filters_keep_only_those_runs() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path().to_str().unwrap();
-    let (ok, out, err) = dtqn(&[
-        "reproduce",
-        "fig2",
-        "--dry-run",
-        "--scale",
-        "laptop",
-        "--domain",
-        "gv_memory.5x5.yaml",
-        "--out",
-        d,
-    ]);
+    // `reproduce ARGS --dry-run --out D`: success, and the plan's run lines.
+    let dry = |args: &str| {
+        let mut all: Vec<&str> = args.split_whitespace().collect();
+        all.extend(["--dry-run", "--out", d]);
+        let (ok, out, err) = dtqn(&all);
+        (
+            ok,
+            out.lines().filter(|l| l.starts_with("fig2 ")).map(String::from).collect::<Vec<_>>(),
+            err,
+        )
+    };
+    let (ok, runs, err) = dry("reproduce fig2 --scale laptop --domain gv_memory.5x5.yaml");
     assert!(ok, "{err}");
-    let runs: Vec<&str> = out.lines().filter(|l| l.starts_with("fig2 ")).collect();
-    assert_eq!(runs.len(), 4 * 3, "{out}");
-    assert!(runs.iter().all(|l| l.starts_with("fig2 gv-memory-5x5 ")), "{out}");
-    let (ok, _, err) =
-        dtqn(&["reproduce", "table1", "--dry-run", "--domain", "car-flag", "--out", d]);
+    assert_eq!(runs.len(), 4 * 3, "{runs:?}");
+    assert!(runs.iter().all(|l| l.starts_with("fig2 gv-memory-5x5 ")), "{runs:?}");
+    let (ok, _, err) = dry("reproduce table1 --domain car-flag");
     assert!(!ok && err.contains("not a panel of table1"), "{err}");
     // And a series filter: DTQN's five seeds on one panel, in the tree fig2 reads.
-    let (ok, out, err) = dtqn(&[
-        "reproduce",
-        "fig2",
-        "--dry-run",
-        "--scale",
-        "laptop",
-        "--domain",
-        "hallway",
-        "--series",
-        "dtqn",
-        "--seeds",
-        "5",
-        "--out",
-        d,
-    ]);
+    let (ok, runs, err) =
+        dry("reproduce fig2 --scale laptop --domain hallway --series dtqn --seeds 5");
     assert!(ok, "{err}");
-    let runs: Vec<&str> = out.lines().filter(|l| l.starts_with("fig2 ")).collect();
-    assert_eq!(runs.len(), 5, "{out}");
-    assert!(runs.iter().all(|l| l.starts_with("fig2 hallway dtqn dtqn seed=")), "{out}");
-    let (ok, _, err) =
-        dtqn(&["reproduce", "fig2", "--dry-run", "--series", "dtqn-gate", "--out", d]);
+    assert_eq!(runs.len(), 5, "{runs:?}");
+    assert!(runs.iter().all(|l| l.starts_with("fig2 hallway dtqn dtqn seed=")), "{runs:?}");
+    let (ok, _, err) = dry("reproduce fig2 --series dtqn-gate");
     assert!(!ok && err.contains("not a series of fig2"), "{err}");
 }
 

@@ -145,54 +145,52 @@ fn export(
     Ok(copied)
 }
 
-/// `specs` with their panels restricted to `domains` (registry names or aliases); every domain
-/// must be a panel of some figure asked for, and a figure left without panels is dropped unless
-/// it has none to begin with (fig3, table2).
+/// `specs` with their panels restricted to `domains` (registry names or aliases).
 fn only_domains(specs: Vec<FigureSpec>, domains: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
-    if domains.is_empty() {
-        return Ok(specs);
-    }
     let wanted: Vec<String> = domains
         .iter()
         .map(|d| dtqn_envs::registry::canonical_name(d).map_err(anyhow::Error::from))
         .collect::<anyhow::Result<_>>()?;
-    for w in &wanted {
-        if !specs.iter().any(|s| s.domains.contains(&w.as_str())) {
-            let ids: Vec<&str> = specs.iter().map(|s| s.id).collect();
-            bail!("--domain {w}: not a panel of {}", ids.join(", "));
-        }
-    }
-    Ok(specs
-        .into_iter()
-        .filter_map(|mut s| {
-            if s.domains.is_empty() {
-                return Some(s);
-            }
-            s.domains.retain(|d| wanted.iter().any(|w| w == d));
-            (!s.domains.is_empty()).then_some(s)
-        })
-        .collect())
+    keep_only(specs, &wanted, "--domain", "a panel", |s| &mut s.domains, |d, w| *d == w)
 }
 
-/// `specs` with their series restricted to those whose key is in `keys` (as [`only_domains`]).
+/// `specs` with their series restricted to those whose key is in `keys`.
 fn only_series(specs: Vec<FigureSpec>, keys: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
-    if keys.is_empty() {
+    let wanted: Vec<String> = keys.iter().map(|k| k.to_ascii_lowercase()).collect();
+    keep_only(specs, &wanted, "--series", "a series", |s| &mut s.series, |x, w| x.key() == w)
+}
+
+/// Keeps, in each spec's list that `items` selects, the entries `matches` one of `wanted` (all
+/// when `wanted` is empty). Every wanted name must match in some spec (else an error naming
+/// `flag`); a spec left with nothing is dropped unless its list was empty to begin with (fig3,
+/// table2 have no panels).
+fn keep_only<T>(
+    specs: Vec<FigureSpec>,
+    wanted: &[String],
+    flag: &str,
+    what: &str,
+    items: fn(&mut FigureSpec) -> &mut Vec<T>,
+    matches: fn(&T, &str) -> bool,
+) -> anyhow::Result<Vec<FigureSpec>> {
+    if wanted.is_empty() {
         return Ok(specs);
     }
-    for k in keys {
-        if !specs.iter().any(|s| s.series.iter().any(|x| x.key() == k.to_ascii_lowercase())) {
+    let mut specs = specs;
+    for w in wanted {
+        if !specs.iter_mut().any(|s| items(s).iter().any(|x| matches(x, w))) {
             let ids: Vec<&str> = specs.iter().map(|s| s.id).collect();
-            bail!("--series {k}: not a series of {}", ids.join(", "));
+            bail!("{flag} {w}: not {what} of {}", ids.join(", "));
         }
     }
     Ok(specs
         .into_iter()
         .filter_map(|mut s| {
-            if s.series.is_empty() {
+            let list = items(&mut s);
+            if list.is_empty() {
                 return Some(s);
             }
-            s.series.retain(|x| keys.iter().any(|k| x.key() == k.to_ascii_lowercase()));
-            (!s.series.is_empty()).then_some(s)
+            list.retain(|x| wanted.iter().any(|w| matches(x, w)));
+            (!items(&mut s).is_empty()).then_some(s)
         })
         .collect())
 }
