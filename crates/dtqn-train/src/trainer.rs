@@ -298,7 +298,7 @@ impl<N: QNetwork> Loop<N> {
             self.apply_update(&batch, step)?;
         }
         let t4 = Instant::now();
-        if step % self.cfg.train.target_update_period == 0 {
+        if step.is_multiple_of(self.cfg.train.target_update_period) {
             self.target = self.policy.valid();
         }
         Ok(StepTimes {
