@@ -43,38 +43,8 @@ fn fonts() {
     });
 }
 
-/// The paper's colours: DTQN blue, ATTN brown, DRQN orange, DQN purple, DARQN yellow, ADRQN
-/// maroon; ablations: gate + identity green, gate only olive, identity only pink, sinusoidal light
-/// blue, no positions brown, last-position-only red.
-pub mod colors {
-    use plotters::style::RGBColor;
-    /// DTQN (and "learned positions", darker in fig 7).
-    pub const DTQN: RGBColor = RGBColor(31, 119, 180);
-    /// ATTN.
-    pub const ATTN: RGBColor = RGBColor(140, 86, 75);
-    /// DRQN.
-    pub const DRQN: RGBColor = RGBColor(255, 127, 14);
-    /// DQN.
-    pub const DQN: RGBColor = RGBColor(148, 103, 189);
-    /// DARQN.
-    pub const DARQN: RGBColor = RGBColor(219, 190, 30);
-    /// ADRQN.
-    pub const ADRQN: RGBColor = RGBColor(128, 0, 0);
-    /// GRU gate and identity map.
-    pub const GATE_IDENTITY: RGBColor = RGBColor(44, 160, 44);
-    /// GRU gate only.
-    pub const GATE: RGBColor = RGBColor(128, 128, 0);
-    /// Identity map only.
-    pub const IDENTITY: RGBColor = RGBColor(227, 119, 194);
-    /// Learned positions (fig 7's dark blue).
-    pub const LEARNED: RGBColor = RGBColor(12, 50, 120);
-    /// Sinusoidal positions (light blue).
-    pub const SINUSOIDAL: RGBColor = RGBColor(120, 180, 235);
-    /// No positions (brown).
-    pub const NO_POSITIONS: RGBColor = RGBColor(140, 86, 75);
-    /// Last position only (red).
-    pub const LAST_ONLY: RGBColor = RGBColor(214, 39, 40);
-}
+/// The colour of the attention bars (DTQN's blue in the paper's figures).
+const BAR_COLOR: RGBColor = RGBColor(31, 119, 180);
 
 /// One curve.
 #[derive(Clone, Debug)]
@@ -368,7 +338,7 @@ fn draw_attention<DB: DrawingBackend>(
             let h = ((row_h - 4) as f64 * w.clamp(0.0, 1.0)) as i32;
             bars.draw(&Rectangle::new(
                 [(x, y_base - h), (x + col_w - 2, y_base)],
-                colors::DTQN.filled(),
+                BAR_COLOR.filled(),
             ))?;
         }
     }

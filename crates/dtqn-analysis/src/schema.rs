@@ -56,6 +56,27 @@ pub struct LossRecord {
     pub target_min: f64,
 }
 
+impl LossRecord {
+    /// A row from the eight statistics in column order (`td_error` … `target_min`, the order of
+    /// dtqn-model's `UpdateStats::NAMES`; a dtqn-train test keeps the two equal).
+    pub fn from_stats(step: u64, updates: u64, stats: [f64; 8]) -> Self {
+        let [td_error, grad_norm, q_max, q_mean, q_min, target_max, target_mean, target_min] =
+            stats;
+        Self {
+            step,
+            updates,
+            td_error,
+            grad_norm,
+            q_max,
+            q_mean,
+            q_min,
+            target_max,
+            target_mean,
+            target_min,
+        }
+    }
+}
+
 /// A row of the reference implementation's own `results.csv` (columns `Step,Success Rate,Return,
 /// Episode Length,Hours,Mean Success Rate,Mean Return,Mean Episode Length`). Its `Step` is the
 /// number of gradient steps done (1, 1001, …), one more than our `step` (the loop index).

@@ -37,6 +37,10 @@ pub struct EnvInfo {
     pub aliases: &'static [&'static str],
     /// One line on the domain.
     pub description: &'static str,
+    /// Its title in figures and tables.
+    pub title: &'static str,
+    /// The `d_model` the paper trained DTQN with on it (`None`: not a domain of the paper).
+    pub paper_d_model: Option<usize>,
     /// Spaces and default time limit.
     pub spec: EnvSpec,
 }
@@ -45,6 +49,8 @@ struct Entry {
     name: &'static str,
     aliases: &'static [&'static str],
     description: &'static str,
+    title: &'static str,
+    paper_d_model: Option<usize>,
     default_time_limit: Option<u32>,
     build: fn() -> Result<Box<dyn Environment>, EnvError>,
 }
@@ -55,30 +61,29 @@ fn pomdp(name: &str, text: &str) -> Result<Box<dyn Environment>, EnvError> {
 
 const ENTRIES: &[Entry] = &[
     Entry {
-        name: "memory-cards",
-        aliases: &["Memory-5-v0", "memory-cards-5"],
-        description: "Memory Cards, 5 pairs: find each card's partner, one card shown at a time",
-        default_time_limit: Some(50),
-        build: || Ok(Box::new(MemoryCards::new(5)?)),
+        name: "hallway",
+        aliases: &["POMDP-hallway-episodic-v0"],
+        description: "Littman's Hallway: noisy navigation to a goal cell",
+        title: "Hallway",
+        paper_d_model: Some(64),
+        default_time_limit: None,
+        build: || pomdp("hallway", HALLWAY),
     },
     Entry {
         name: "heavenhell",
         aliases: &["POMDP-heavenhell_3-episodic-v0", "heavenhell_3"],
         description: "HeavenHell: ask the priest which side heaven is on, then walk there",
+        title: "Heaven hell",
+        paper_d_model: Some(64),
         default_time_limit: None,
         build: || pomdp("heavenhell", HEAVENHELL_3),
-    },
-    Entry {
-        name: "hallway",
-        aliases: &["POMDP-hallway-episodic-v0"],
-        description: "Littman's Hallway: noisy navigation to a goal cell",
-        default_time_limit: None,
-        build: || pomdp("hallway", HALLWAY),
     },
     Entry {
         name: "gv-memory-5x5",
         aliases: &["gv_memory.5x5.yaml"],
         description: "Gridverse Memory 5x5: see the beacon's colour, then take the exit of that colour",
+        title: "Gridverse memory 5x5",
+        paper_d_model: Some(128),
         default_time_limit: Some(500),
         build: || Ok(Box::new(Gridverse::memory(5)?)),
     },
@@ -86,6 +91,8 @@ const ENTRIES: &[Entry] = &[
         name: "gv-memory-7x7",
         aliases: &["gv_memory.7x7.yaml"],
         description: "Gridverse Memory 7x7",
+        title: "Gridverse memory 7x7",
+        paper_d_model: Some(128),
         default_time_limit: Some(500),
         build: || Ok(Box::new(Gridverse::memory(7)?)),
     },
@@ -93,6 +100,8 @@ const ENTRIES: &[Entry] = &[
         name: "gv-memory-9x9",
         aliases: &["gv_memory.9x9.yaml"],
         description: "Gridverse Memory 9x9",
+        title: "Gridverse memory 9x9",
+        paper_d_model: Some(128),
         default_time_limit: Some(500),
         build: || Ok(Box::new(Gridverse::memory(9)?)),
     },
@@ -100,6 +109,8 @@ const ENTRIES: &[Entry] = &[
         name: "gv-memory-four-rooms-7x7",
         aliases: &["gv_memory_four_rooms.7x7.yaml"],
         description: "Gridverse Memory Four Rooms 7x7: random rooms, beacon and exits",
+        title: "Gridverse four rooms 7x7",
+        paper_d_model: Some(128),
         default_time_limit: Some(500),
         build: || Ok(Box::new(Gridverse::four_rooms())),
     },
@@ -107,13 +118,26 @@ const ENTRIES: &[Entry] = &[
         name: "car-flag",
         aliases: &["DiscreteCarFlag-v0"],
         description: "Car Flag: drive to the priest zone to learn which end is heaven",
+        title: "Car flag",
+        paper_d_model: Some(64),
         default_time_limit: Some(200),
         build: || Ok(Box::new(CarFlag::new())),
+    },
+    Entry {
+        name: "memory-cards",
+        aliases: &["Memory-5-v0", "memory-cards-5"],
+        description: "Memory Cards, 5 pairs: find each card's partner, one card shown at a time",
+        title: "Memory cards",
+        paper_d_model: Some(128),
+        default_time_limit: Some(50),
+        build: || Ok(Box::new(MemoryCards::new(5)?)),
     },
     Entry {
         name: "cue-corridor",
         aliases: &["cue-corridor-3"],
         description: "Tiny memory probe: recall a cue after 3 blank steps (chance level 0.5)",
+        title: "Cue corridor",
+        paper_d_model: None,
         default_time_limit: None,
         build: || Ok(Box::new(CueCorridor::new(3)?)),
     },
@@ -188,6 +212,23 @@ pub fn make_env(config: &EnvConfig) -> Result<Box<dyn Environment>, EnvError> {
     }
 }
 
+/// The paper's eight domains, in the order of its Figure 2 panels.
+pub fn paper_domains() -> Vec<&'static str> {
+    ENTRIES.iter().filter(|e| e.paper_d_model.is_some()).map(|e| e.name).collect()
+}
+
+/// The title of `name` (canonical or alias) in figures; the name itself for anything else
+/// (a `pomdp:` file, a parameterised name).
+pub fn title(name: &str) -> String {
+    find(name).map_or_else(|| name.to_string(), |e| e.title.to_string())
+}
+
+/// The `d_model` the paper trained DTQN with on `name` (canonical or alias); `None` for a
+/// domain the paper did not run.
+pub fn paper_d_model(name: &str) -> Option<usize> {
+    find(name).and_then(|e| e.paper_d_model)
+}
+
 /// Every registered environment with its spaces and default time limit.
 pub fn list_envs() -> Vec<EnvInfo> {
     ENTRIES
@@ -196,6 +237,8 @@ pub fn list_envs() -> Vec<EnvInfo> {
             name: e.name,
             aliases: e.aliases,
             description: e.description,
+            title: e.title,
+            paper_d_model: e.paper_d_model,
             spec: make_env(&EnvConfig::new(e.name)).expect("registered envs build").spec().clone(),
         })
         .collect()
@@ -222,6 +265,31 @@ mod tests {
         assert_eq!(cards.spec().n_actions, 6);
         assert!(matches!(make_env(&EnvConfig::new("memory-cards-0")), Err(EnvError::BadConfig(_))));
         assert_eq!(canonical_name("POMDP-heavenhell_3-episodic-v0").unwrap(), "heavenhell");
+    }
+
+    #[test]
+    fn the_papers_domains_in_figure_order_with_their_d_model() {
+        let names = paper_domains();
+        assert_eq!(
+            names,
+            [
+                "hallway",
+                "heavenhell",
+                "gv-memory-5x5",
+                "gv-memory-7x7",
+                "gv-memory-9x9",
+                "gv-memory-four-rooms-7x7",
+                "car-flag",
+                "memory-cards"
+            ]
+        );
+        // REFERENCE-BEHAVIOUR §1.3: 64 for Hallway, HeavenHell and Car Flag, 128 elsewhere.
+        let small: Vec<_> = names.iter().filter(|n| paper_d_model(n) == Some(64)).collect();
+        assert_eq!(small, [&"hallway", &"heavenhell", &"car-flag"]);
+        assert_eq!(paper_d_model("Memory-5-v0"), Some(128));
+        assert_eq!(paper_d_model("cue-corridor"), None);
+        assert_eq!(title("gv_memory.7x7.yaml"), "Gridverse memory 7x7");
+        assert_eq!(title("pomdp:x.pomdp"), "pomdp:x.pomdp");
     }
 
     #[test]

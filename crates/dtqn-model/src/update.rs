@@ -178,6 +178,34 @@ pub struct UpdateStats {
     pub target_min: f64,
 }
 
+impl UpdateStats {
+    /// The statistics' names, in the order of [`UpdateStats::to_array`] (and of `losses.csv`).
+    pub const NAMES: [&'static str; 8] = [
+        "td_error",
+        "grad_norm",
+        "q_max",
+        "q_mean",
+        "q_min",
+        "target_max",
+        "target_mean",
+        "target_min",
+    ];
+
+    /// The statistics in [`UpdateStats::NAMES`] order (running means keep them this way).
+    pub fn to_array(&self) -> [f64; 8] {
+        [
+            self.td_error,
+            self.grad_norm,
+            self.q_max,
+            self.q_mean,
+            self.q_min,
+            self.target_max,
+            self.target_mean,
+            self.target_min,
+        ]
+    }
+}
+
 /// Double-DQN targets `r + γ (1 − done) Q_target(o', argmax_a Q_policy(o', a))`, `[B, k]`.
 pub fn double_q_targets(
     q_next_policy: Tensor<3>,

@@ -55,8 +55,8 @@ pub struct Snapshot {
     pub eval_means: [RunningMean; 3],
     /// Evaluations done.
     pub evals_done: u64,
-    /// Running means of td_error, grad_norm, q_max, q_mean, q_min, target_max, target_mean,
-    /// target_min over the last `eval.loss_window` updates.
+    /// Running means of the update statistics (in `UpdateStats::NAMES` order) over the last
+    /// `eval.loss_window` updates.
     pub loss_means: [RunningMean; 8],
     /// Policy network (burnpack bytes).
     pub policy: Vec<u8>,

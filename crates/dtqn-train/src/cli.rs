@@ -1,6 +1,6 @@
 //! The `dtqn` command line (clap). Every error is one `error: …` line and exit status 1.
 
-use crate::config::{ModelKind, PRESETS, RunConfig, paper_config, preset};
+use crate::config::{ModelKind, PRESETS, ResolvedConfig, RunConfig, paper_config, preset};
 use crate::device::DeviceChoice;
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
 use crate::progress::Progress;
@@ -31,6 +31,8 @@ enum Command {
     Train(TrainArgs),
     /// List the environments with their spaces and time limits.
     Envs,
+    /// List the networks.
+    Models,
     /// List the presets.
     Presets,
     /// Evaluate a checkpoint greedily.
@@ -140,7 +142,7 @@ struct TrainArgs {
     /// Environment name or reference alias (see `dtqn envs`).
     #[arg(long)]
     env: Option<String>,
-    /// Network: dtqn, dqn, drqn, adrqn, darqn or attn (case-insensitive).
+    /// Network (see `dtqn models`; case-insensitive).
     #[arg(long)]
     model: Option<String>,
     /// Seed [default: 1, or the preset's].
@@ -227,7 +229,7 @@ struct NetworkArgs {
     /// Environment name or reference alias (see `dtqn envs`).
     #[arg(long)]
     env: String,
-    /// Network: dtqn, dqn, drqn, adrqn, darqn or attn.
+    /// Network (see `dtqn models`; case-insensitive).
     #[arg(long, default_value = "dtqn")]
     model: String,
     /// A TOML file overlaid on the paper's settings (e.g. another d_model).
@@ -241,7 +243,7 @@ struct NetworkArgs {
 }
 
 impl NetworkArgs {
-    fn resolve(&self) -> anyhow::Result<RunConfig> {
+    fn resolve(&self) -> anyhow::Result<ResolvedConfig> {
         let mut cfg = paper_config(&self.env)?;
         if let Some(path) = &self.config {
             let text = std::fs::read_to_string(path)
@@ -359,7 +361,7 @@ struct EvalArgs {
 }
 
 /// Resolves `dtqn train` flags into a config and a run directory.
-fn resolve_train(args: &TrainArgs) -> anyhow::Result<(RunConfig, PathBuf)> {
+fn resolve_train(args: &TrainArgs) -> anyhow::Result<(ResolvedConfig, PathBuf)> {
     let mut cfg = match (&args.preset, &args.env) {
         (Some(p), _) => preset(p)?,
         (None, Some(env)) => paper_config(env)?,
@@ -442,6 +444,12 @@ fn cmd_envs() {
         );
     }
     println!("(also memory-cards-N for N pairs, cue-corridor-N for N blank steps)");
+}
+
+fn cmd_models() {
+    for n in crate::networks::NETWORKS {
+        println!("{:<8} {}", n.name, n.summary);
+    }
 }
 
 fn cmd_presets() {
@@ -667,6 +675,10 @@ pub fn main() -> ExitCode {
         Command::Train(a) => cmd_train(a),
         Command::Envs => {
             cmd_envs();
+            Ok(())
+        }
+        Command::Models => {
+            cmd_models();
             Ok(())
         }
         Command::Presets => {

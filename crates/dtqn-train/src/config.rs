@@ -2,78 +2,13 @@
 //! the domain), an optional config file and command-line flags, in that order.
 
 use crate::device::DeviceChoice;
+pub use crate::networks::ModelKind;
 use crate::schedule::ScheduleKind;
 use anyhow::{Context, bail};
 use dtqn_baselines::DarqnInput;
 use dtqn_envs::{EnvConfig, make_env, registry::canonical_name};
 use dtqn_model::DtqnConfig;
-use dtqn_replay::WindowLayout;
 use serde::{Deserialize, Serialize};
-
-/// Which network is trained.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ModelKind {
-    /// Deep Transformer Q-Network.
-    #[default]
-    Dtqn,
-    /// No memory: one observation (context length 1).
-    Dqn,
-    /// LSTM over the episode.
-    Drqn,
-    /// LSTM with the previous action embedded.
-    Adrqn,
-    /// LSTM with soft attention over the embedding.
-    Darqn,
-    /// One attention + FFN block, no LayerNorm.
-    Attn,
-}
-
-impl ModelKind {
-    /// Every model, in the order `--model` lists them.
-    pub const ALL: [ModelKind; 6] = [
-        ModelKind::Dtqn,
-        ModelKind::Dqn,
-        ModelKind::Drqn,
-        ModelKind::Adrqn,
-        ModelKind::Darqn,
-        ModelKind::Attn,
-    ];
-
-    /// The lowercase name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Dtqn => "dtqn",
-            Self::Dqn => "dqn",
-            Self::Drqn => "drqn",
-            Self::Adrqn => "adrqn",
-            Self::Darqn => "darqn",
-            Self::Attn => "attn",
-        }
-    }
-}
-
-impl ModelKind {
-    /// How the reference's random prefill lays out this family's windows: `DtqnAgent`
-    /// (DTQN, ATTN) advances the episode step before writing, `DrqnAgent` (DRQN, ADRQN, DARQN)
-    /// writes every transition at index 0, `DqnAgent` stores aligned single steps.
-    pub fn reference_prefill_layout(self) -> WindowLayout {
-        match self {
-            Self::Dtqn | Self::Attn => WindowLayout::ShiftedByOne,
-            Self::Drqn | Self::Adrqn | Self::Darqn => WindowLayout::NewestFirst,
-            Self::Dqn => WindowLayout::Aligned,
-        }
-    }
-
-    /// Parses a `--model` value (case-insensitive).
-    pub fn parse(name: &str) -> anyhow::Result<Self> {
-        let lower = name.to_ascii_lowercase();
-        match Self::ALL.into_iter().find(|m| m.name() == lower) {
-            Some(m) => Ok(m),
-            None => bail!("unknown model `{name}`; available: dtqn, dqn, drqn, adrqn, darqn, attn"),
-        }
-    }
-}
 
 /// How the random prefill is stored.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -273,12 +208,45 @@ pub struct BaselineOptions {
     pub darqn_input: DarqnInput,
 }
 
-/// The paper's configuration for a domain: its hyperparameters with `d_model` 64 for Hallway,
-/// HeavenHell and Car Flag and 128 for the others (REFERENCE-BEHAVIOUR §1.3).
+/// A run configuration with every default filled in and every value checked: what a run trains
+/// with. Only [`RunConfig::resolve`] makes one; it reads as the [`RunConfig`] it holds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResolvedConfig {
+    config: RunConfig,
+    epsilon_duration: u64,
+    eval_step_cap: u64,
+}
+
+impl ResolvedConfig {
+    /// The ε schedule's duration D in steps.
+    pub fn epsilon_duration(&self) -> u64 {
+        self.epsilon_duration
+    }
+
+    /// The step cap of an evaluation episode on a domain without a time limit.
+    pub fn eval_step_cap(&self) -> u64 {
+        self.eval_step_cap
+    }
+
+    /// The plain configuration (every field filled in), for changing and resolving again.
+    pub fn into_config(self) -> RunConfig {
+        self.config
+    }
+}
+
+impl std::ops::Deref for ResolvedConfig {
+    type Target = RunConfig;
+    fn deref(&self) -> &RunConfig {
+        &self.config
+    }
+}
+
+/// The paper's configuration for a domain: its hyperparameters with the paper's `d_model` for
+/// the domain (the environment registry's, REFERENCE-BEHAVIOUR §1.3), 128 for domains the paper
+/// did not run.
 pub fn paper_config(env_name: &str) -> anyhow::Result<RunConfig> {
     let name = canonical_name(env_name)?;
-    let d_model =
-        if ["hallway", "heavenhell", "car-flag"].contains(&name.as_str()) { 64 } else { 128 };
+    let d_model = dtqn_envs::registry::paper_d_model(&name).unwrap_or(128);
     Ok(RunConfig {
         seed: 1,
         steps: 2_000_000,
@@ -498,17 +466,19 @@ impl RunConfig {
     }
 
     /// Fills every "absent = default" field with its value and checks every value, so that the
-    /// written `config.toml` states everything the run used.
-    pub fn resolve(mut self) -> anyhow::Result<Self> {
+    /// written `config.toml` states everything the run used. Resolving a resolved config changes
+    /// nothing.
+    pub fn resolve(mut self) -> anyhow::Result<ResolvedConfig> {
         let env = make_env(&self.env)?;
         self.env.name = canonical_name(&self.env.name)?;
         self.env.time_limit = Some(env.spec().max_episode_steps.unwrap_or(0));
-        self.exploration.duration.get_or_insert((self.steps / 10).max(1));
+        let epsilon_duration = *self.exploration.duration.get_or_insert((self.steps / 10).max(1));
         if self.model == ModelKind::Dqn {
             // DQN learns from single transitions: its buffer holds windows of one step.
             self.train.context_len = 1;
         }
-        self.eval
+        let eval_step_cap = *self
+            .eval
             .max_steps_without_limit
             .get_or_insert(100u64.saturating_mul(self.train.context_len as u64));
         self.validate()?;
@@ -525,7 +495,7 @@ impl RunConfig {
                 have / 1e9
             );
         }
-        Ok(self)
+        Ok(ResolvedConfig { config: self, epsilon_duration, eval_step_cap })
     }
 
     /// A rough upper estimate of the bytes a run needs: the replay buffer (each step once), the
@@ -599,7 +569,7 @@ mod tests {
     fn presets_resolve_and_round_trip() {
         for p in PRESETS {
             let c = preset(p.name).unwrap().resolve().unwrap();
-            assert_eq!(RunConfig::from_toml(&c.to_toml(), "test").unwrap(), c, "{}", p.name);
+            assert_eq!(RunConfig::from_toml(&c.to_toml(), "test").unwrap(), *c, "{}", p.name);
         }
     }
 
@@ -610,7 +580,12 @@ mod tests {
         assert_eq!(c.env.time_limit, Some(50));
         assert_eq!(c.exploration.duration, Some(200_000));
         assert_eq!(c.eval.max_steps_without_limit, Some(5_000));
+        assert_eq!((c.epsilon_duration(), c.eval_step_cap()), (200_000, 5_000));
         assert_eq!(paper_config("heavenhell").unwrap().network.d_model, 64);
+        // Resolving again changes nothing, and what was resolved is what the file states.
+        let again = c.clone().into_config().resolve().unwrap();
+        assert_eq!(again, c);
+        assert_eq!(RunConfig::from_toml(&c.to_toml(), "t").unwrap(), *c);
     }
 
     #[test]
@@ -650,7 +625,7 @@ mod tests {
         // Every field a full config writes is one a file may hold (the check knows them all).
         for p in PRESETS {
             let c = preset(p.name).unwrap().resolve().unwrap();
-            assert_eq!(base.overlay_toml(&c.to_toml(), "full").unwrap(), c, "{}", p.name);
+            assert_eq!(base.overlay_toml(&c.to_toml(), "full").unwrap(), *c, "{}", p.name);
         }
     }
 

@@ -1,10 +1,11 @@
 //! `dtqn plot`: any run directories, and optionally the reference implementation's own
 //! `results.csv` files, aggregated over seeds into one figure and a table of curve milestones.
 
-use crate::config::{ModelKind, RunConfig};
+use crate::config::RunConfig;
+use crate::networks::{ModelKind, NETWORKS, by_label};
 use crate::reproduce::domain_title;
 use anyhow::{Context, bail};
-use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis, colors};
+use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis};
 use dtqn_analysis::table::write_aggregated_csv;
 use dtqn_analysis::{EvalRecord, Metric, Milestones, aggregate, mean_stderr, milestones};
 use dtqn_model::gate::GateKind;
@@ -17,7 +18,7 @@ use std::path::{Path, PathBuf};
 /// The series label of a run: its network, with the DTQN variant when it is not the default.
 fn label_of(cfg: &RunConfig) -> String {
     let n = &cfg.network;
-    let label = cfg.model.name().to_ascii_uppercase();
+    let label = cfg.model.entry().label.to_string();
     if cfg.model != ModelKind::Dtqn {
         return label;
     }
@@ -110,28 +111,15 @@ pub fn plot_runs(
     }
 
     let metric = if raw { Metric::Success } else { Metric::MeanSuccess };
-    let palette = [
-        colors::DTQN,
-        colors::DRQN,
-        colors::DQN,
-        colors::ATTN,
-        colors::DARQN,
-        colors::ADRQN,
-        colors::GATE_IDENTITY,
-        colors::LAST_ONLY,
-    ];
+    // A network's own colour (the reference's curve in DRQN's orange, beside ours in DTQN's
+    // blue); DTQN variants and anything else take the catalogue's colours in turn.
+    let palette: Vec<_> = NETWORKS.iter().map(|e| e.color).collect();
     let color_of = |label: &str, i: usize| {
-        let base = label.split(" (").next().unwrap_or(label);
-        match (base, label.contains("reference")) {
-            (_, true) => colors::DRQN,
-            ("DTQN", _) if label == base || label.ends_with("(dtqn-rs)") => colors::DTQN,
-            ("ATTN", _) => colors::ATTN,
-            ("DRQN", _) => colors::DRQN,
-            ("DQN", _) => colors::DQN,
-            ("DARQN", _) => colors::DARQN,
-            ("ADRQN", _) => colors::ADRQN,
-            _ => palette[i % palette.len()],
+        if label.contains("reference") {
+            return ModelKind::Drqn.entry().color;
         }
+        let plain = label.strip_suffix(" (dtqn-rs)").unwrap_or(label);
+        by_label(plain).map_or(palette[i % palette.len()], |e| e.color)
     };
     let mut table = String::from(
         "| domain | series | seed | evaluations | last step | running mean ≥ 0.25 at | ≥ 0.5 at | \

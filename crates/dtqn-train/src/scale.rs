@@ -98,7 +98,7 @@ impl Scale {
             Self::Laptop => laptop(&mut c)?,
         }
         series.apply(&mut c);
-        c.resolve()
+        Ok(c.resolve()?.into_config())
     }
 }
 
@@ -123,8 +123,8 @@ fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
     c.network = DtqnConfig { d_model: 32, n_heads: 4, n_layers: 1, ..c.network };
     let t = &mut c.train;
     t.prefill_steps = 5_000;
-    // At this budget the prefill is a tenth of the data; the reference's shifted prefill windows
-    // (quirk 11) cost Memory Cards most of its learning (docs/results/laptop/README.md).
+    // Prefill windows laid out as training lays them out (not the reference's shifted layout,
+    // quirk 11): the laptop rows were chosen with this layout (docs/results/laptop/README.md).
     t.prefill = PrefillMode::Aligned;
     t.context_len = d.context_len;
     t.buffer_capacity = 100_000;
@@ -136,4 +136,17 @@ fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
     c.eval.max_steps_without_limit = Some(200);
     c.checkpoint.every_evals = 10;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_laptop_rows_are_the_papers_domains() {
+        let rows: Vec<&str> = LAPTOP.iter().map(|d| d.domain).collect();
+        assert_eq!(rows, dtqn_envs::registry::paper_domains());
+        assert!(laptop_domain("cue-corridor").is_err());
+        assert_eq!(laptop_domain("Memory-5-v0").unwrap().context_len, 50);
+    }
 }

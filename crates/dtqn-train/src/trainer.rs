@@ -11,7 +11,7 @@
 //! ```
 
 use crate::checkpoint::{self, EpisodeSnapshot, Snapshot};
-use crate::config::{PrefillMode, RunConfig, TrainConfig};
+use crate::config::{PrefillMode, ResolvedConfig, RunConfig, TrainConfig};
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
 use crate::progress::Progress;
 use crate::schedule::Epsilon;
@@ -203,7 +203,7 @@ pub fn update_config(train: &TrainConfig) -> UpdateConfig {
 }
 
 struct Loop<N: QNetwork> {
-    cfg: RunConfig,
+    cfg: ResolvedConfig,
     out: PathBuf,
     device: Device,
     policy: N,
@@ -346,16 +346,7 @@ impl<N: QNetwork> Loop<N> {
                 stats.grad_norm
             );
         }
-        for (mean, v) in self.loss_means.iter_mut().zip([
-            stats.td_error,
-            stats.grad_norm,
-            stats.q_max,
-            stats.q_mean,
-            stats.q_min,
-            stats.target_max,
-            stats.target_mean,
-            stats.target_min,
-        ]) {
+        for (mean, v) in self.loss_means.iter_mut().zip(stats.to_array()) {
             mean.push(v);
         }
         Ok(())
@@ -379,7 +370,7 @@ impl<N: QNetwork> Loop<N> {
         let seed = (!self.eval_env_seeded).then_some(self.cfg.seed);
         self.eval_env_seeded = true;
         let plain = self.policy.valid();
-        let cap = self.cfg.eval.max_steps_without_limit.expect("resolved");
+        let cap = self.cfg.eval_step_cap();
         let outcome = evaluate(
             &plain,
             self.eval_env.as_mut(),
@@ -401,22 +392,9 @@ impl<N: QNetwork> Loop<N> {
             mean_episode_length: ml.push(outcome.mean_length),
         };
         self.append_row(files::RESULTS, &record)?;
-        let m = self.loss_means.each_ref().map(RunningMean::mean);
-        self.append_row(
-            files::LOSSES,
-            &LossRecord {
-                step,
-                updates: self.loss_means[0].len() as u64,
-                td_error: m[0],
-                grad_norm: m[1],
-                q_max: m[2],
-                q_mean: m[3],
-                q_min: m[4],
-                target_max: m[5],
-                target_mean: m[6],
-                target_min: m[7],
-            },
-        )?;
+        let updates = self.loss_means[0].len() as u64;
+        let means = self.loss_means.each_ref().map(RunningMean::mean);
+        self.append_row(files::LOSSES, &LossRecord::from_stats(step, updates, means))?;
         self.evals_done += 1;
         Ok(record)
     }
@@ -489,7 +467,7 @@ impl<N: QNetwork> Loop<N> {
     /// streams (nothing stepped yet).
     fn new<C: QNetworkConfig<Network = N>>(
         net_cfg: C,
-        cfg: RunConfig,
+        cfg: ResolvedConfig,
         out: &Path,
     ) -> anyhow::Result<Self> {
         let device = cfg.device.device()?;
@@ -524,7 +502,7 @@ impl<N: QNetwork> Loop<N> {
                 cfg.exploration.schedule,
                 cfg.exploration.start,
                 cfg.exploration.end,
-                cfg.exploration.duration.expect("resolved"),
+                cfg.epsilon_duration(),
             ),
             episode: EpisodeSnapshot { history: Vec::new(), t: 0, act_state: String::new() },
             act_state,
@@ -554,7 +532,7 @@ pub fn train(cfg: &RunConfig, out: &Path, options: &TrainOptions) -> anyhow::Res
 }
 
 struct TrainJob<'a> {
-    cfg: &'a RunConfig,
+    cfg: &'a ResolvedConfig,
     out: &'a Path,
     options: &'a TrainOptions,
 }
@@ -601,7 +579,7 @@ fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRecord>> {
 /// rejects, …).
 fn train_with<C: QNetworkConfig>(
     net_cfg: C,
-    cfg: RunConfig,
+    cfg: ResolvedConfig,
     out: &Path,
     options: &TrainOptions,
 ) -> anyhow::Result<TrainSummary> {
@@ -663,7 +641,7 @@ fn extension_of(stored: &RunConfig, requested: &RunConfig) -> Option<RunConfig> 
 
 fn train_in<C: QNetworkConfig>(
     net_cfg: C,
-    mut cfg: RunConfig,
+    mut cfg: ResolvedConfig,
     out: &Path,
     options: &TrainOptions,
 ) -> anyhow::Result<TrainSummary> {
@@ -692,7 +670,7 @@ fn train_in<C: QNetworkConfig>(
         if finished.exists() {
             check_finished(&finished)?;
             match &stored {
-                Some(stored) if *stored != cfg => {
+                Some(stored) if *stored != *cfg => {
                     let Some(longer) = extension_of(stored, &cfg) else {
                         bail!(
                             "{} finished with a different configuration; it is left as it is \
@@ -716,7 +694,7 @@ fn train_in<C: QNetworkConfig>(
                     crate::write_atomically(&config_path, longer.to_toml().as_bytes())?;
                     crate::fs::remove_file(&finished)?;
                     extending = true;
-                    cfg = longer;
+                    cfg = longer.resolve()?;
                 }
                 _ => {
                     options
@@ -729,7 +707,7 @@ fn train_in<C: QNetworkConfig>(
                 }
             }
         }
-        if !extending && stored.as_ref().is_some_and(|stored| *stored != cfg) {
+        if !extending && stored.as_ref().is_some_and(|stored| *stored != *cfg) {
             bail!(
                 "{} was started with a different configuration; resume with the same command (see {})",
                 out.display(),
@@ -762,7 +740,7 @@ fn train_in<C: QNetworkConfig>(
         let snap = checkpoint::load(&ckpt_path)?;
         let stored = RunConfig::from_toml(&snap.config_toml, "checkpoint")?;
         let same_run =
-            if extending { extension_of(&stored, &lp.cfg).is_some() } else { stored == lp.cfg };
+            if extending { extension_of(&stored, &lp.cfg).is_some() } else { stored == *lp.cfg };
         if !same_run {
             bail!("checkpoint {} belongs to a different configuration", ckpt_path.display());
         }
@@ -935,7 +913,7 @@ fn run_bench(cfg: &RunConfig, mode: BenchMode) -> anyhow::Result<BenchOutcome> {
 }
 
 struct BenchJob<'a> {
-    cfg: &'a RunConfig,
+    cfg: &'a ResolvedConfig,
     mode: BenchMode,
 }
 

@@ -88,6 +88,18 @@ fn envs_lists_every_domain() {
 }
 
 #[test]
+fn models_lists_every_network_and_an_unknown_one_names_them() {
+    let (ok, out, _) = dtqn(&["models"]);
+    assert!(ok);
+    let names: Vec<&str> = out.lines().filter_map(|l| l.split_whitespace().next()).collect();
+    assert_eq!(names, ["dtqn", "dqn", "drqn", "adrqn", "darqn", "attn"], "{out}");
+    assert_error(
+        &["params", "--env", "hallway", "--model", "gru"],
+        "unknown model `gru`; available: dtqn, dqn, drqn, adrqn, darqn, attn",
+    );
+}
+
+#[test]
 fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r");

@@ -2,7 +2,7 @@
 
 use crate::config::{ModelKind, RunConfig};
 use anyhow::bail;
-use dtqn_analysis::plot::{XAxis, colors};
+use dtqn_analysis::plot::XAxis;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
@@ -44,12 +44,7 @@ impl SeriesKind {
     /// Legend label.
     pub fn label(self) -> &'static str {
         match self {
-            Self::Model(ModelKind::Dtqn) => "DTQN",
-            Self::Model(ModelKind::Dqn) => "DQN",
-            Self::Model(ModelKind::Drqn) => "DRQN",
-            Self::Model(ModelKind::Adrqn) => "ADRQN",
-            Self::Model(ModelKind::Darqn) => "DARQN",
-            Self::Model(ModelKind::Attn) => "ATTN",
+            Self::Model(m) => m.entry().label,
             Self::GateIdentity => "Gate and identity",
             Self::Gate => "Gate only",
             Self::Identity => "Identity only",
@@ -62,18 +57,13 @@ impl SeriesKind {
     /// The paper's colour for it.
     pub fn color(self) -> RGBColor {
         match self {
-            Self::Model(ModelKind::Dtqn) => colors::DTQN,
-            Self::Model(ModelKind::Dqn) => colors::DQN,
-            Self::Model(ModelKind::Drqn) => colors::DRQN,
-            Self::Model(ModelKind::Adrqn) => colors::ADRQN,
-            Self::Model(ModelKind::Darqn) => colors::DARQN,
-            Self::Model(ModelKind::Attn) => colors::ATTN,
-            Self::GateIdentity => colors::GATE_IDENTITY,
-            Self::Gate => colors::GATE,
-            Self::Identity => colors::IDENTITY,
-            Self::Sinusoidal => colors::SINUSOIDAL,
-            Self::NoPositions => colors::NO_POSITIONS,
-            Self::LastOnly => colors::LAST_ONLY,
+            Self::Model(m) => m.entry().color,
+            Self::GateIdentity => RGBColor(44, 160, 44),
+            Self::Gate => RGBColor(128, 128, 0),
+            Self::Identity => RGBColor(227, 119, 194),
+            Self::Sinusoidal => RGBColor(120, 180, 235),
+            Self::NoPositions => RGBColor(140, 86, 75),
+            Self::LastOnly => RGBColor(214, 39, 40),
         }
     }
 
@@ -99,16 +89,8 @@ impl SeriesKind {
 }
 
 pub(crate) const DTQN: SeriesKind = SeriesKind::Model(ModelKind::Dtqn);
-const ALL_DOMAINS: [&str; 8] = [
-    "hallway",
-    "heavenhell",
-    "gv-memory-5x5",
-    "gv-memory-7x7",
-    "gv-memory-9x9",
-    "gv-memory-four-rooms-7x7",
-    "car-flag",
-    "memory-cards",
-];
+/// DTQN's learned positions in fig 7 (darker than DTQN's blue, beside the light sinusoidal).
+pub(crate) const LEARNED_POSITIONS: RGBColor = RGBColor(12, 50, 120);
 const ABLATION_DOMAINS: [&str; 4] = ["gv-memory-7x7", "memory-cards", "hallway", "heavenhell"];
 const TABLE1_DOMAINS: [&str; 3] = ["gv-memory-7x7", "memory-cards", "hallway"];
 
@@ -162,8 +144,9 @@ pub fn figure(id: &str) -> anyhow::Result<FigureSpec> {
         kind,
     };
     let curves = || FigureKind::Curves(vec![XAxis::Steps]);
+    let paper = dtqn_envs::registry::paper_domains();
     Ok(match id.to_ascii_lowercase().as_str() {
-        "fig2" => spec("fig2", &ALL_DOMAINS, vec![DTQN, m(Attn), m(Drqn), m(Dqn)], curves()),
+        "fig2" => spec("fig2", &paper, vec![DTQN, m(Attn), m(Drqn), m(Dqn)], curves()),
         "fig3" => spec("fig3", &[], vec![], FigureKind::Gridverse),
         "fig4" => spec("fig4", &["gv-memory-7x7"], vec![DTQN], FigureKind::Attention),
         "fig10" => spec("fig10", &["gv-memory-5x5"], vec![DTQN], FigureKind::Attention),
@@ -189,7 +172,7 @@ pub fn figure(id: &str) -> anyhow::Result<FigureSpec> {
             vec![DTQN, GateIdentity, Gate, Identity, Sinusoidal, NoPositions, LastOnly],
             FigureKind::Ablations,
         ),
-        "table2" => spec("table2", &ALL_DOMAINS, vec![DTQN], FigureKind::Hyperparameters),
+        "table2" => spec("table2", &paper, vec![DTQN], FigureKind::Hyperparameters),
         "table3" => spec(
             "table3",
             &["gv-memory-5x5"],

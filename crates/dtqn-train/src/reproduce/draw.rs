@@ -1,11 +1,11 @@
 //! Figures and tables drawn from what a plan's runs wrote.
 
-use super::catalogue::{DTQN, FigureKind, FigureSpec, SeriesKind};
+use super::catalogue::{DTQN, FigureKind, FigureSpec, LEARNED_POSITIONS, SeriesKind};
 use super::runner::PlannedRun;
 use crate::config::RunConfig;
 use crate::scale::Scale;
 use anyhow::{Context, bail};
-use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis, colors};
+use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis};
 use dtqn_analysis::table::{Table, write_aggregated_csv};
 use dtqn_analysis::{EvalRecord, Metric, aggregate, final_success, mean_stderr};
 use std::path::{Path, PathBuf};
@@ -22,18 +22,9 @@ fn load_runs(runs: &[&PlannedRun]) -> anyhow::Result<Vec<Vec<EvalRecord>>> {
         .collect()
 }
 
+/// A domain's title in figures and tables (the environment registry's).
 pub(crate) fn domain_title(domain: &str) -> String {
-    match domain {
-        "hallway" => "Hallway".into(),
-        "heavenhell" => "Heaven hell".into(),
-        "gv-memory-5x5" => "Gridverse memory 5x5".into(),
-        "gv-memory-7x7" => "Gridverse memory 7x7".into(),
-        "gv-memory-9x9" => "Gridverse memory 9x9".into(),
-        "gv-memory-four-rooms-7x7" => "Gridverse four rooms 7x7".into(),
-        "car-flag" => "Car flag".into(),
-        "memory-cards" => "Memory cards".into(),
-        other => other.into(),
-    }
+    dtqn_envs::registry::title(domain)
 }
 
 /// Learning-curve panels of `spec` from its runs.
@@ -53,7 +44,7 @@ pub fn curve_panels(
             if spec.id == "fig7" && s == DTQN {
                 label = "Learned".into();
             }
-            let color = if spec.id == "fig7" && s == DTQN { colors::LEARNED } else { s.color() };
+            let color = if spec.id == "fig7" && s == DTQN { LEARNED_POSITIONS } else { s.color() };
             series.push(Series { label, color, points: aggregate(&logs, metric) });
         }
         panels.push(Panel { title: domain_title(domain), series, x: XAxis::Steps });
