@@ -1,5 +1,6 @@
-//! One full training update of DRQN and of ATTN in the paper's Gridverse configuration (batch
-//! 32, k 50, d_model 128, 6-integer observations, 6 actions), timed like DTQN's in dtqn-model:
+//! One full autodiff training update of DRQN and of ATTN in the paper's Gridverse configuration
+//! (batch 32, k 50, d_model 128, 6-integer observations, 6 actions), timed like DTQN's in
+//! dtqn-model (DRQN's fused update: `cargo bench -p dtqn-fused`):
 //! the two no-grad target-side forwards, the policy forward, the MSE loss, backward, global-norm
 //! clipping and the Adam step. Run: `cargo bench -p dtqn-baselines`.
 
@@ -44,7 +45,6 @@ fn time_update<C: QNetworkConfig>(c: &mut Criterion, name: &str, cfg: C) {
         max_grad_norm: Some(1.0),
         loss_positions: LossPositions::All,
         mask_padding: false,
-        fused: true,
     };
     let mut g = c.benchmark_group(name);
     g.sample_size(20).measurement_time(Duration::from_secs(8)).warm_up_time(Duration::from_secs(2));

@@ -11,7 +11,6 @@
 
 pub mod attn;
 pub mod dqn;
-pub mod fused;
 pub mod head;
 pub mod lstm;
 pub mod recurrent;

@@ -8,10 +8,8 @@ use burn::nn::{Embedding, Linear};
 use burn::tensor::activation::{softmax, tanh};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use dtqn_model::embedding::ObservationEmbedding;
-use dtqn_model::fused::FusedGradients;
 use dtqn_model::init::{self, ParamRng, param_rng};
 use dtqn_model::torch::{FromTorch, StateDict, TorchError};
-use dtqn_model::update::{TdBatch, UpdateConfig};
 use dtqn_model::{InputSpec, QNetwork, QNetworkConfig, Windows};
 use serde::{Deserialize, Serialize};
 
@@ -335,15 +333,6 @@ impl QNetwork for RecurrentQNet {
         let next =
             RecurrentState { h: host(carry.h), c: host(carry.c), prev_action: state.prev_action };
         (q, next)
-    }
-
-    fn fused_td_gradients(
-        &self,
-        target: &Self,
-        batch: &TdBatch,
-        config: &UpdateConfig,
-    ) -> Option<FusedGradients> {
-        crate::fused::drqn_td_gradients(self, target, batch, config)
     }
 
     fn context_len(&self) -> usize {

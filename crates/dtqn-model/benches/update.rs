@@ -1,9 +1,12 @@
-//! One full DTQN training update and one acting forward, in the paper's Gridverse configuration
-//! (batch 32, k 50, d_model 128, 8 heads, 2 layers, 6-integer observations, 6 actions).
+//! One full DTQN training update through burn's autodiff and one acting forward, in the paper's
+//! Gridverse configuration (batch 32, k 50, d_model 128, 8 heads, 2 layers, 6-integer
+//! observations, 6 actions).
 //!
-//! The update is everything the trainer does per gradient step: the two no-grad target-side
-//! forwards (policy argmax and target value on the next windows), the policy forward, the MSE
-//! loss, backward, global-norm clipping and the Adam step. Run: `cargo bench -p dtqn-model`.
+//! The update is everything the trainer does per gradient step on the autodiff path (wgpu, or
+//! `train.fused_cpu_update = false`): the two no-grad target-side forwards (policy argmax and
+//! target value on the next windows), the policy forward, the MSE loss, backward, global-norm
+//! clipping and the Adam step. The fused CPU update is timed by `cargo bench -p dtqn-fused`.
+//! Run: `cargo bench -p dtqn-model`.
 
 use burn::module::Module;
 use burn::optim::AdamConfig;
@@ -45,7 +48,6 @@ fn bench(c: &mut Criterion) {
         max_grad_norm: Some(1.0),
         loss_positions: LossPositions::All,
         mask_padding: false,
-        fused: true,
     };
     let mut g = c.benchmark_group("dtqn_gridverse");
     g.sample_size(20).measurement_time(Duration::from_secs(8)).warm_up_time(Duration::from_secs(2));

@@ -1,14 +1,12 @@
 //! The Deep Transformer Q-Network (REFERENCE-BEHAVIOUR §2).
 
 use crate::embedding::ObservationEmbedding;
-use crate::fused::FusedGradients;
 use crate::gate::{Gate, GateKind, GruGate};
 use crate::init::{self, param_rng};
 use crate::position::{PositionEncoding, PositionKind};
 use crate::qnetwork::{InputSpec, QNetwork, QNetworkConfig};
 use crate::torch::{FromTorch, StateDict, TorchError};
 use crate::transformer::{LayerOrder, TransformerLayer};
-use crate::update::{TdBatch, UpdateConfig};
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
 use burn::tensor::activation::relu;
@@ -227,15 +225,6 @@ impl QNetwork for Dtqn {
         }
         let q = self.head2.forward(relu(self.head1.forward(self.norm.forward(x))));
         (q.reshape([self.n_actions]), ())
-    }
-
-    fn fused_td_gradients(
-        &self,
-        target: &Self,
-        batch: &TdBatch,
-        config: &UpdateConfig,
-    ) -> Option<FusedGradients> {
-        crate::fused::dtqn_td_gradients(self, target, batch, config)
     }
 
     fn context_len(&self) -> usize {

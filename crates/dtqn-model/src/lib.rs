@@ -14,7 +14,6 @@
 pub mod attention;
 pub mod dtqn;
 pub mod embedding;
-pub mod fused;
 pub mod gate;
 pub mod init;
 pub mod position;

@@ -1,7 +1,5 @@
 //! The Q-network trait the trainer is generic over.
 
-use crate::fused::FusedGradients;
-use crate::update::{TdBatch, UpdateConfig};
 use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor};
 use serde::de::DeserializeOwned;
@@ -107,18 +105,6 @@ pub trait QNetwork: Module + Clone + Send + core::fmt::Debug + 'static {
     /// episode's last `L ≤ k` observations, no padding), and the next state. Recurrent networks
     /// read only the newest observation and `state`.
     fn act(&self, history: Tensor<3>, state: Self::State) -> (Tensor<1>, Self::State);
-
-    /// The TD-loss gradients of `batch` computed without burn's autodiff, clipped, when this
-    /// network has such a path for the batch's device (DTQN on burn-flex, see
-    /// [`crate::fused`]); `None` (the default) makes [`crate::update::td_update`] use autodiff.
-    fn fused_td_gradients(
-        &self,
-        _target: &Self,
-        _batch: &TdBatch,
-        _config: &UpdateConfig,
-    ) -> Option<FusedGradients> {
-        None
-    }
 
     /// Context length `k`.
     fn context_len(&self) -> usize;

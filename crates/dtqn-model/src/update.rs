@@ -31,9 +31,6 @@ pub struct UpdateConfig {
     pub loss_positions: LossPositions,
     /// Train only on real (non-padded) positions; the reference includes padding with target 0.
     pub mask_padding: bool,
-    /// Let networks that have one use their fused CPU gradient path on burn-flex
-    /// ([`crate::fused`]); `false` always uses burn's autodiff.
-    pub fused: bool,
 }
 
 /// One batch of windows as tensors (all on the plain, non-autodiff device).
@@ -118,44 +115,7 @@ impl TdBatch {
     }
 }
 
-impl TdBatch {
-    /// A batch of `b` random windows of `spec`'s shape as the replay buffer stores them: every
-    /// third window ends early and is right-padded (padding value, reward 0, done), rewards in
-    /// `[−1, 1)`, 10 % of real steps terminal. For tests that compare update implementations.
-    pub fn random_padded(spec: &InputSpec, b: usize, seed: u64, device: &Device) -> Self {
-        use rand::{Rng, SeedableRng};
-        let (k, d, a) = (spec.context_len, spec.obs_dim, spec.n_actions);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let vocab = match spec.obs_kind {
-            ObsKind::Discrete { vocab_size } => vocab_size,
-            ObsKind::Continuous => 0,
-        };
-        let feat = |rng: &mut rand_chacha::ChaCha8Rng, pad: bool| -> f32 {
-            match (vocab, pad) {
-                (0, true) => spec.pad_value,
-                (0, false) => rng.random_range(-1.0..1.0),
-                (v, true) => (v - 1) as f32,
-                (v, false) => rng.random_range(0..v - 1) as f32,
-            }
-        };
-        let (mut obs, mut next, mut rewards, mut dones, mut valid) =
-            (vec![], vec![], vec![], vec![], vec![]);
-        for w in 0..b {
-            let real = if w % 3 == 0 { rng.random_range(1..k.max(2)) } else { k };
-            for t in 0..k {
-                for _ in 0..d {
-                    obs.push(feat(&mut rng, t >= real));
-                    next.push(feat(&mut rng, t + 1 >= real));
-                }
-                rewards.push(if t < real { rng.random_range(-1.0..1.0) } else { 0.0 });
-                dones.push(if t + 1 >= real || rng.random_bool(0.1) { 1.0 } else { 0.0 });
-                valid.push(t < real);
-            }
-        }
-        let actions = (0..b * k).map(|_| rng.random_range(0..a as i64)).collect();
-        Self::from_vecs(b, k, d, obs, next, actions, rewards, dones, valid, device)
-    }
-}
+impl TdBatch {}
 
 /// What one update measured (the reference logs these).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -220,7 +180,27 @@ pub fn double_q_targets(
 }
 
 /// Every float parameter's id and rank, in visiting order.
-pub(crate) struct ParamList(pub(crate) Vec<(ParamId, usize)>);
+pub struct ParamList(pub Vec<(ParamId, usize)>);
+
+impl ParamList {
+    /// The parameters of `module`.
+    pub fn of<M: Module>(module: &M) -> Self {
+        let mut list = Self(Vec::new());
+        module.visit(&mut list);
+        list
+    }
+}
+
+/// The gradient of parameter `id` (of rank `rank`) in `grads` as host values, if it has one.
+pub fn gradient_values(grads: &GradientsParams, id: ParamId, rank: usize) -> Option<Vec<f32>> {
+    let data = match rank {
+        1 => grads.get::<1>(id)?.into_data(),
+        2 => grads.get::<2>(id)?.into_data(),
+        3 => grads.get::<3>(id)?.into_data(),
+        _ => grads.get::<4>(id)?.into_data(),
+    };
+    Some(data.try_to_vec::<f32>().expect("f32 gradient"))
+}
 
 impl ModuleVisitor for ParamList {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
@@ -236,8 +216,7 @@ pub fn clip_global_norm<M: Module>(
     module: &M,
     max_norm: Option<f32>,
 ) -> f64 {
-    let mut list = ParamList(Vec::new());
-    module.visit(&mut list);
+    let list = ParamList::of(module);
     let mut sq: Option<Tensor<1>> = None;
     macro_rules! each_rank {
         ($id:expr, $rank:expr, |$g:ident| $body:expr) => {
@@ -327,28 +306,37 @@ pub fn td_update<N: QNetwork>(
     config: &UpdateConfig,
 ) -> (N, UpdateStats) {
     let (grads, stats) = td_gradients(&policy, target, batch, config);
+    (apply_gradients(policy, optimizer, grads, &stats, config.lr), stats)
+}
+
+/// One optimizer step of `policy` with `grads` (from [`td_gradients`], or computed elsewhere for
+/// the same loss), unless `stats` says the gradient norm is not finite: then `policy` comes back
+/// unchanged (see [`td_update`]).
+pub fn apply_gradients<N: QNetwork>(
+    policy: N,
+    optimizer: &mut ModuleOptimizer,
+    grads: GradientsParams,
+    stats: &UpdateStats,
+    lr: f64,
+) -> N {
     if !stats.grad_norm.is_finite() {
-        return (policy, stats);
+        return policy;
     }
-    (optimizer.step(config.lr, policy, grads), stats)
+    optimizer.step(lr, policy, grads)
 }
 
 /// The clipped gradients of the TD loss of `policy` (on an autodiff device) against `target`,
 /// and the update's statistics.
 ///
 /// The target side (both no-grad forwards on `next_obs`) runs on the plain device; the loss is
-/// the mean over the selected positions of `(Q(o, a) − y)²`. Networks with a fused CPU path
-/// ([`QNetwork::fused_td_gradients`]) compute the same gradients without autodiff when
-/// `config.fused` is set.
+/// the mean over the selected positions of `(Q(o, a) − y)²`. (The dtqn-fused crate computes the
+/// same gradients without autodiff for the networks that have a fused form.)
 pub fn td_gradients<N: QNetwork>(
     policy: &N,
     target: &N,
     batch: &TdBatch,
     config: &UpdateConfig,
 ) -> (GradientsParams, UpdateStats) {
-    if let Some(fused) = policy.fused_td_gradients(target, batch, config) {
-        return (fused.grads, fused.stats);
-    }
     let [_, k] = batch.rewards.dims();
     let plain_policy = policy.valid();
     // The next windows pair o_{t+1} with a_t: the unshifted actions are their previous actions.

@@ -62,7 +62,6 @@ fn repeated_updates_on_one_batch_reduce_the_loss() {
         max_grad_norm: Some(1.0),
         loss_positions: LossPositions::All,
         mask_padding: false,
-        fused: true,
     };
     let mut losses = Vec::new();
     for _ in 0..60 {
@@ -137,7 +136,6 @@ fn a_valid_snapshot_does_not_follow_later_updates() {
         max_grad_norm: Some(1.0),
         loss_positions: LossPositions::All,
         mask_padding: false,
-        fused: true,
     };
     for _ in 0..5 {
         policy = td_update(policy, &snapshot, &mut optim, &batch, &config).0;

@@ -2,6 +2,7 @@
 
 use crate::config::{ModelKind, PRESETS, ResolvedConfig, RunConfig, paper_config, preset};
 use crate::device::DeviceChoice;
+use crate::networks::CatalogueNetwork;
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
 use crate::progress::Progress;
 use crate::trainer::{self, EvalOutcome, TrainOptions, evaluate, files, input_spec};
@@ -629,7 +630,7 @@ impl WithNetwork for ImportJob<'_> {
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
         C: QNetworkConfig,
-        C::Network: FromTorch,
+        C::Network: CatalogueNetwork,
     {
         use burn::module::Module;
         let cfg = self.cfg;
@@ -725,7 +726,7 @@ impl WithNetwork for EvalJob<'_> {
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
         C: QNetworkConfig,
-        C::Network: FromTorch,
+        C::Network: CatalogueNetwork,
     {
         let cfg = self.cfg;
         let device = cfg.device.device()?;

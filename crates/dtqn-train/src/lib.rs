@@ -23,6 +23,7 @@ pub mod scale;
 pub mod schedule;
 pub mod slurm;
 pub mod trainer;
+pub mod update_route;
 
 pub use config::{RunConfig, paper_config, preset};
 pub use trainer::{TrainOptions, TrainSummary, train};

@@ -10,6 +10,7 @@
 use crate::config::{BaselineOptions, RunConfig};
 use anyhow::bail;
 use dtqn_baselines::{AdrqnConfig, AttnConfig, DarqnConfig, DqnConfig, DrqnConfig};
+use dtqn_fused::FusedUpdate;
 use dtqn_model::DtqnConfig;
 use dtqn_model::torch::FromTorch;
 use dtqn_model::{QNetwork, QNetworkConfig};
@@ -167,6 +168,12 @@ impl NetworkChoice {
     }
 }
 
+/// What every network of the catalogue implements: the Q-network, loading the reference's
+/// weights, and the fused-update seam (an `Err` with the reason where it has no fused form).
+pub trait CatalogueNetwork: QNetwork + FromTorch + FusedUpdate {}
+
+impl<N: QNetwork + FromTorch + FusedUpdate> CatalogueNetwork for N {}
+
 /// Something to do with a network config of any type.
 pub trait WithNetwork {
     /// What it produces.
@@ -175,7 +182,7 @@ pub trait WithNetwork {
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
         C: QNetworkConfig,
-        C::Network: FromTorch;
+        C::Network: CatalogueNetwork;
 }
 
 /// Calls `job` with the network configuration of `choice.model`, sized by `choice.network`.
@@ -217,7 +224,7 @@ pub fn param_counts(cfg: &RunConfig) -> anyhow::Result<(usize, usize)> {
         fn run<C>(self, net_cfg: C) -> Self::Output
         where
             C: QNetworkConfig,
-            C::Network: FromTorch,
+            C::Network: CatalogueNetwork,
         {
             let spec = crate::trainer::run_input_spec(self.0)?;
             let net = net_cfg.init(&spec, self.0.seed, &burn::tensor::Device::flex());

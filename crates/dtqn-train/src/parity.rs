@@ -3,6 +3,7 @@
 //! recorded output is recomputed and compared.
 
 use crate::config::{BaselineOptions, ModelKind};
+use crate::networks::CatalogueNetwork;
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
 use anyhow::{Context, bail};
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -284,7 +285,7 @@ impl WithNetwork for ParityJob<'_> {
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
         C: QNetworkConfig,
-        C::Network: FromTorch,
+        C::Network: CatalogueNetwork,
     {
         let (case, dev) = (self.case, &self.device);
         let net = net_cfg.init(&case.spec()?, 0, dev).load_torch(self.state, dev)?;

@@ -1,6 +1,6 @@
 //! Update parity with the reference agents: a case of `../shared/golden-updates` (the reference's
 //! own `train()` run three times on fixed batches) is replayed with the trainer's update
-//! ([`td_update`], its optimizer and update settings from [`trainer::optimizer`] and
+//! (the route it takes, [`UpdateRoute::gradients`], its optimizer and update settings from [`trainer::optimizer`] and
 //! [`trainer::update_config`]) on both update paths, and every recorded output is compared.
 //!
 //! What is compared, and with which tolerance (the constants below; docs/REPRODUCTION.md,
@@ -20,16 +20,19 @@
 //! A section's line reports its worst tensor (largest difference relative to its tolerance).
 
 use crate::config::TrainConfig;
+use crate::networks::CatalogueNetwork;
 use crate::networks::{WithNetwork, with_network};
 use crate::parity::{CaseNetwork, ParityLine};
 use crate::trainer;
+use crate::update_route::UpdateRoute;
 use anyhow::{Context, bail};
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor};
+use dtqn_model::QNetworkConfig;
 use dtqn_model::torch::{FromTorch, StateDict};
-use dtqn_model::update::{TdBatch, UpdateConfig, td_gradients, td_update};
-use dtqn_model::{QNetwork, QNetworkConfig};
+use dtqn_model::update::{UpdateConfig, apply_gradients, gradient_values};
+use dtqn_replay::SequenceBatch;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -202,8 +205,8 @@ fn cat3<T: Copy>(v: &[Vec<Vec<T>>]) -> Vec<T> {
 }
 
 impl CaseBatch {
-    /// Checks the batch against its network, then makes its tensors.
-    fn to_batch(&self, net: &CaseNetwork, device: &Device) -> anyhow::Result<TdBatch> {
+    /// Checks the batch against its network, then lays it out as the replay buffer does.
+    fn to_batch(&self, net: &CaseNetwork) -> anyhow::Result<SequenceBatch> {
         let b = self.obs.len();
         let l = self.obs.first().map_or(0, Vec::len);
         let d = self.obs.first().and_then(|r| r.first()).map_or(0, Vec::len);
@@ -232,18 +235,18 @@ impl CaseBatch {
         let values = self.obs.iter().chain(&self.next_obs).flatten().flatten().copied();
         net.check_inputs(values).map_err(|e| anyhow::anyhow!("a batch: {e}"))?;
         let valid = (0..b * l).map(|i| i % l < self.episode_lengths[i / l]).collect();
-        Ok(TdBatch::from_vecs(
-            b,
-            l,
-            d,
-            cat3(&self.obs),
-            cat3(&self.next_obs),
-            cat3(&self.actions),
-            cat3(&self.rewards),
-            cat3(&self.dones),
+        Ok(SequenceBatch {
+            batch_size: b,
+            context_len: l,
+            obs_dim: d,
+            obs: cat3(&self.obs),
+            next_obs: cat3(&self.next_obs),
+            actions: cat3(&self.actions),
+            rewards: cat3(&self.rewards),
+            dones: cat3(&self.dones),
             valid,
-            device,
-        ))
+            episode_lengths: self.episode_lengths.iter().map(|&n| n as u32).collect(),
+        })
     }
 
     fn context_len(&self) -> usize {
@@ -283,17 +286,10 @@ fn params_of<M: Module>(m: &M) -> Vec<Named> {
 /// The clipped gradients as host vectors, in the order of `params` (zeros where a parameter
 /// got no gradient).
 fn grads_of(grads: &GradientsParams, params: &[Named]) -> Vec<Vec<f32>> {
-    use crate::parity::host;
     params
         .iter()
         .map(|(_, id, rank, v)| {
-            let g = match rank {
-                1 => grads.get::<1>(*id).map(host),
-                2 => grads.get::<2>(*id).map(host),
-                3 => grads.get::<3>(*id).map(host),
-                _ => grads.get::<4>(*id).map(host),
-            };
-            g.unwrap_or_else(|| vec![0.0; v.len()])
+            gradient_values(grads, *id, *rank).unwrap_or_else(|| vec![0.0; v.len()])
         })
         .collect()
 }
@@ -401,7 +397,7 @@ impl WithNetwork for UpdateJob<'_> {
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
         C: QNetworkConfig,
-        C::Network: FromTorch,
+        C::Network: CatalogueNetwork,
     {
         let case = self.case;
         let dev = &self.device;
@@ -429,28 +425,23 @@ impl WithNetwork for UpdateJob<'_> {
         let mut lines = Vec::new();
         let mut ours_grads = Vec::new();
         let mut after = Vec::new();
+        // The route the trainer would take; asked for the fused one, a network without it is
+        // told apart from one that has it.
+        let route = match self.path {
+            UpdatePath::Fused => match UpdateRoute::choose(&policy, dev, true) {
+                UpdateRoute::Fused => UpdateRoute::Fused,
+                UpdateRoute::Autodiff { .. } => return Ok(None),
+            },
+            UpdatePath::Autodiff => UpdateRoute::Autodiff { why: "asked for".into() },
+        };
         for (i, (b, st)) in case.batches.iter().zip(&case.stats).take(case.steps).enumerate() {
-            let batch = b.to_batch(&case.net, dev)?;
-            let stats = if i == 0 {
-                // Step 1 is `td_update` split in two, to read the gradients Adam receives. On
-                // the fused path it asks the network directly (as `td_gradients` does first), so
-                // that a network without one is told apart from one that has it.
-                let (grads, stats) = if self.path == UpdatePath::Fused {
-                    let Some(f) = policy.fused_td_gradients(&target, &batch, &ucfg) else {
-                        return Ok(None);
-                    };
-                    (f.grads, f.stats)
-                } else {
-                    td_gradients(&policy, &target, &batch, &ucfg)
-                };
+            let batch = b.to_batch(&case.net)?;
+            // The trainer's update split in two, to read the gradients Adam receives at step 1.
+            let (grads, stats) = route.gradients(&policy, &target, &batch, &ucfg, dev)?;
+            if i == 0 {
                 ours_grads = grads_of(&grads, &theta0);
-                policy = optimizer.step(ucfg.lr, policy, grads);
-                stats
-            } else {
-                let (next, stats) = td_update(policy, &target, &mut optimizer, &batch, &ucfg);
-                policy = next;
-                stats
-            };
+            }
+            policy = apply_gradients(policy, &mut optimizer, grads, &stats, ucfg.lr);
             for (name, ours, reference) in [
                 ("td_error", stats.td_error, st.td_errors),
                 ("grad_norm", stats.grad_norm, st.grad_norms),

@@ -12,9 +12,11 @@
 
 use crate::checkpoint::{self, EpisodeSnapshot, Snapshot};
 use crate::config::{PrefillMode, ResolvedConfig, RunConfig, TrainConfig};
+use crate::networks::CatalogueNetwork;
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
 use crate::progress::Progress;
 use crate::schedule::Epsilon;
+use crate::update_route::UpdateRoute;
 use anyhow::{Context, bail};
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
@@ -22,8 +24,8 @@ use burn::store::ModuleRecord;
 use burn::tensor::{Device, Tensor, TensorData};
 use dtqn_analysis::{EvalRecord, LossRecord, RunningMean, truncate_csv_after_step};
 use dtqn_envs::{Environment, make_env};
-use dtqn_model::torch::FromTorch;
-use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
+use dtqn_fused::FusedUpdate;
+use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, apply_gradients};
 use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
 use dtqn_replay::{ReplayBuffer, ReplayRng, SequenceBatch, WindowLayout};
 use rand::{Rng, SeedableRng};
@@ -198,11 +200,10 @@ pub fn update_config(train: &TrainConfig) -> UpdateConfig {
         max_grad_norm: Some(train.max_grad_norm),
         loss_positions: if train.intermediate_q { LossPositions::All } else { LossPositions::Last },
         mask_padding: train.mask_padding,
-        fused: train.fused_cpu_update,
     }
 }
 
-struct Loop<N: QNetwork> {
+struct Loop<N: FusedUpdate> {
     cfg: ResolvedConfig,
     out: PathBuf,
     device: Device,
@@ -225,12 +226,14 @@ struct Loop<N: QNetwork> {
     hours_before: f64,
     started: Instant,
     update_cfg: UpdateConfig,
+    /// Fused or autodiff, chosen when the loop is built.
+    route: UpdateRoute,
     batch: SequenceBatch,
     obs_dim: usize,
     n_actions: usize,
 }
 
-impl<N: QNetwork> Loop<N> {
+impl<N: FusedUpdate> Loop<N> {
     fn hours(&self) -> f64 {
         self.hours_before + self.started.elapsed().as_secs_f64() / 3600.0
     }
@@ -292,10 +295,10 @@ impl<N: QNetwork> Loop<N> {
         self.env_step(a)?;
         self.epsilon.anneal();
         let t2 = Instant::now();
-        let batch = self.sample_batch();
+        let sampled = self.sample();
         let t3 = Instant::now();
-        if let Some(batch) = batch {
-            self.apply_update(&batch, step)?;
+        if sampled {
+            self.apply_update(step)?;
         }
         let t4 = Instant::now();
         if step.is_multiple_of(self.cfg.train.target_update_period) {
@@ -309,35 +312,30 @@ impl<N: QNetwork> Loop<N> {
         })
     }
 
-    /// Samples a batch of windows and makes its tensors (`None` until the buffer can sample).
-    fn sample_batch(&mut self) -> Option<TdBatch> {
+    /// Samples a batch of windows into `self.batch` (`false` until the buffer can sample).
+    fn sample(&mut self) -> bool {
         let t = &self.cfg.train;
         if !self.replay.can_sample(t.batch_size) {
-            return None;
+            return false;
         }
         self.replay.sample_into(t.batch_size, &mut self.replay_rng, &mut self.batch);
-        let b = &self.batch;
-        Some(TdBatch::from_vecs(
-            b.batch_size,
-            b.context_len,
-            b.obs_dim,
-            b.obs.clone(),
-            b.next_obs.clone(),
-            b.actions.clone(),
-            b.rewards.clone(),
-            b.dones.clone(),
-            b.valid.clone(),
-            &self.device,
-        ))
+        true
     }
 
-    /// One gradient step on `batch`, its statistics added to the running means. A non-finite
-    /// gradient norm leaves the policy unchanged and is an error.
-    fn apply_update(&mut self, batch: &TdBatch, step: u64) -> anyhow::Result<()> {
+    /// One gradient step on the sampled batch (on the loop's [`UpdateRoute`]), its statistics
+    /// added to the running means. A non-finite gradient norm leaves the policy unchanged and is
+    /// an error.
+    fn apply_update(&mut self, step: u64) -> anyhow::Result<()> {
+        let (grads, stats) = self.route.gradients(
+            &self.policy,
+            &self.target,
+            &self.batch,
+            &self.update_cfg,
+            &self.device,
+        )?;
         let policy = self.policy.clone();
-        let (policy, stats) =
-            td_update(policy, &self.target, &mut self.optimizer, batch, &self.update_cfg);
-        self.policy = policy;
+        self.policy =
+            apply_gradients(policy, &mut self.optimizer, grads, &stats, self.update_cfg.lr);
         if !stats.grad_norm.is_finite() {
             bail!(
                 "step {step}: the gradient norm is {} (training diverged; the run stops here as \
@@ -462,7 +460,7 @@ impl<N: QNetwork> Loop<N> {
     }
 }
 
-impl<N: QNetwork> Loop<N> {
+impl<N: FusedUpdate> Loop<N> {
     /// A fresh loop for `cfg` writing into `out`: networks, optimizer, replay, environments,
     /// streams (nothing stepped yet).
     fn new<C: QNetworkConfig<Network = N>>(
@@ -480,6 +478,7 @@ impl<N: QNetwork> Loop<N> {
         let target = policy.valid();
         let act_state = policy.initial_state(&device);
         let update_cfg = update_config(&cfg.train);
+        let route = UpdateRoute::choose(&policy, &device, cfg.train.fused_cpu_update);
         let seed = cfg.seed;
         Ok(Loop {
             out: out.to_path_buf(),
@@ -512,6 +511,7 @@ impl<N: QNetwork> Loop<N> {
             hours_before: 0.0,
             started: Instant::now(),
             update_cfg,
+            route,
             batch: SequenceBatch::default(),
             cfg,
         })
@@ -543,7 +543,7 @@ impl WithNetwork for TrainJob<'_> {
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
         C: QNetworkConfig,
-        C::Network: FromTorch,
+        C::Network: CatalogueNetwork,
     {
         train_with(net_cfg, self.cfg.clone(), self.out, self.options)
     }
@@ -577,7 +577,7 @@ fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRecord>> {
 /// Trains in `out` holding its lock; a directory this call created is removed again when the run
 /// fails before anything but its lock was written (a bad device, a config the network
 /// rejects, …).
-fn train_with<C: QNetworkConfig>(
+fn train_with<C: QNetworkConfig<Network: FusedUpdate>>(
     net_cfg: C,
     cfg: ResolvedConfig,
     out: &Path,
@@ -639,7 +639,7 @@ fn extension_of(stored: &RunConfig, requested: &RunConfig) -> Option<RunConfig> 
         .then(|| RunConfig { steps: requested.steps, ..stored.clone() })
 }
 
-fn train_in<C: QNetworkConfig>(
+fn train_in<C: QNetworkConfig<Network: FusedUpdate>>(
     net_cfg: C,
     mut cfg: ResolvedConfig,
     out: &Path,
@@ -733,6 +733,7 @@ fn train_in<C: QNetworkConfig>(
 
     let mut lp = Loop::new(net_cfg, cfg, out)?;
     let seed = lp.cfg.seed;
+    options.progress.note(&lp.route.describe());
 
     let mut first_step = 0;
     let resumed = options.resume && ckpt_path.exists();
@@ -847,6 +848,8 @@ pub struct BenchReport {
     pub env_ms_median: f64,
     /// Peak resident memory of the process.
     pub peak_rss_mb: f64,
+    /// Which update path ran ([`UpdateRoute::describe`]).
+    pub update_route: String,
 }
 
 /// What `dtqn bench-update` measured: the training update alone on a fixed synthetic batch.
@@ -856,6 +859,8 @@ pub struct UpdateBenchReport {
     pub update_ms_median: f64,
     /// Median of one acting forward on a full history of `context_len` observations.
     pub act_ms_median: f64,
+    /// Which update path ran ([`UpdateRoute::describe`]).
+    pub update_route: String,
 }
 
 /// Times `reps` training updates (after `warmup` untimed ones) of `cfg`'s network on a synthetic
@@ -923,7 +928,7 @@ impl WithNetwork for BenchJob<'_> {
     fn run<C>(self, net_cfg: C) -> Self::Output
     where
         C: QNetworkConfig,
-        C::Network: FromTorch,
+        C::Network: CatalogueNetwork,
     {
         let mut lp = Loop::new(net_cfg, self.cfg.clone(), Path::new("."))?;
         match self.mode {
@@ -937,7 +942,7 @@ impl WithNetwork for BenchJob<'_> {
     }
 }
 
-impl<N: QNetwork> Loop<N> {
+impl<N: FusedUpdate> Loop<N> {
     fn bench_loop(&mut self, steps: u64, prefill: u64) -> anyhow::Result<BenchReport> {
         let first = self.env.reset(Some(self.cfg.seed));
         self.begin_episode(&first);
@@ -963,6 +968,7 @@ impl<N: QNetwork> Loop<N> {
             act_ms_median: median_ms(act),
             env_ms_median: median_ms(env),
             peak_rss_mb: peak_rss_mb(),
+            update_route: self.route.describe(),
         })
     }
 
@@ -970,10 +976,12 @@ impl<N: QNetwork> Loop<N> {
         let k = self.cfg.train.context_len;
         let spec = input_spec(self.env.as_ref(), k);
         let batch = TdBatch::synthetic(&spec, self.cfg.train.batch_size, 0, &self.device);
+        // Read back once: the loop hands the update the replay buffer's host vectors.
+        self.batch = crate::update_route::host_batch(&batch);
         let mut update = Vec::with_capacity(reps);
         for i in 0..warmup + reps {
             let t = Instant::now();
-            self.apply_update(&batch, i as u64)?;
+            self.apply_update(i as u64)?;
             if i >= warmup {
                 update.push(t.elapsed().as_secs_f64());
             }
@@ -990,6 +998,10 @@ impl<N: QNetwork> Loop<N> {
                 act.push(t.elapsed().as_secs_f64());
             }
         }
-        Ok(UpdateBenchReport { update_ms_median: median_ms(update), act_ms_median: median_ms(act) })
+        Ok(UpdateBenchReport {
+            update_ms_median: median_ms(update),
+            act_ms_median: median_ms(act),
+            update_route: self.route.describe(),
+        })
     }
 }

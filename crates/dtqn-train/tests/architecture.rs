@@ -25,15 +25,23 @@ fn manifest(krate: &str) -> toml::Table {
 
 /// The workspace crates, and for each the workspace crates it may depend on and whether it may
 /// use burn (the table of docs/ARCHITECTURE.md).
-const LAYERS: [(&str, &[&str], bool); 6] = [
+const LAYERS: [(&str, &[&str], bool); 7] = [
     ("dtqn-envs", &[], false),
     ("dtqn-replay", &[], false),
     ("dtqn-analysis", &[], false),
     ("dtqn-model", &[], true),
     ("dtqn-baselines", &["dtqn-model"], true),
+    ("dtqn-fused", &["dtqn-model", "dtqn-baselines"], true),
     (
         "dtqn-train",
-        &["dtqn-envs", "dtqn-replay", "dtqn-analysis", "dtqn-model", "dtqn-baselines"],
+        &[
+            "dtqn-envs",
+            "dtqn-replay",
+            "dtqn-analysis",
+            "dtqn-model",
+            "dtqn-baselines",
+            "dtqn-fused",
+        ],
         true,
     ),
 ];

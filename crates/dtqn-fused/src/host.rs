@@ -1,11 +1,11 @@
 //! Host copies of burn parameters and layers, and the gradient list handed back to burn.
 
-use super::kernels::{Buf, linear, linear_backward, relu_mask};
-use crate::embedding::ObservationEmbedding;
+use crate::kernels::{Buf, linear, linear_backward, relu_mask};
 use burn::module::{Param, ParamId};
 use burn::nn::Linear;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
+use dtqn_model::embedding::ObservationEmbedding;
 
 /// A parameter's values on the host, with the id of the burn parameter they came from.
 pub struct HostParam {

@@ -1,11 +1,12 @@
 //! DRQN's fused CPU update computes the same gradients and statistics as burn's autodiff;
 //! ADRQN and DARQN keep autodiff.
 
+use super::{Vecs, warmed_agreement};
+use crate::FusedUpdate;
 use burn::tensor::Device;
 use dtqn_baselines::{AdrqnConfig, DarqnConfig, DrqnConfig};
-use dtqn_model::fused::warmed_agreement;
-use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig};
-use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
+use dtqn_model::update::{LossPositions, UpdateConfig};
+use dtqn_model::{InputSpec, ObsKind, QNetworkConfig};
 
 fn config() -> UpdateConfig {
     UpdateConfig {
@@ -14,7 +15,6 @@ fn config() -> UpdateConfig {
         max_grad_norm: None,
         loss_positions: LossPositions::All,
         mask_padding: false,
-        fused: true,
     }
 }
 
@@ -65,12 +65,14 @@ fn adrqn_and_darqn_keep_autodiff() {
         pad_value: 5.0,
     };
     let device = Device::flex();
-    let batch = TdBatch::random_padded(&spec, 2, 1, &device);
+    let batch = Vecs::random_padded(&spec, 2, 1);
     let ad = device.clone().autodiff();
     let adrqn = AdrqnConfig { d_model: 8, obs_embed_per_dim: 4, reference_batch: 2 };
     let (p, t) = (adrqn.init(&spec, 1, &ad), adrqn.init(&spec, 2, &device));
-    assert!(p.fused_td_gradients(&t, &batch, &config()).is_none());
+    assert!(p.fused_td_gradients(&t, &batch.host(), &config(), &device).is_err());
+    assert!(p.fused_support().is_err());
     let darqn = DarqnConfig { d_model: 8, obs_embed_per_dim: 4, input: Default::default() };
     let (p, t) = (darqn.init(&spec, 1, &ad), darqn.init(&spec, 2, &device));
-    assert!(p.fused_td_gradients(&t, &batch, &config()).is_none());
+    assert!(p.fused_td_gradients(&t, &batch.host(), &config(), &device).is_err());
+    assert!(p.fused_support().is_err());
 }

@@ -3,7 +3,7 @@
 //! multiply-adds over the causal part only. Used when the CPU has AVX-512; other head widths
 //! and CPUs use small matrix products.
 
-use super::kernels::{causal_softmax_t, causal_softmax_t_backward, padded, simd_level};
+use crate::kernels::{causal_softmax_t, causal_softmax_t_backward, padded, simd_level};
 
 /// Whether these kernels run on this CPU.
 pub(crate) fn available() -> bool {
@@ -104,7 +104,7 @@ mod imp {
         (lo & hi) as __mmask16
     }
 
-    /// The vector form of [`crate::fused::kernels::exp`].
+    /// The vector form of [`crate::kernels::exp`].
     #[target_feature(enable = "avx512f")]
     fn exp16(x: __m512) -> __m512 {
         let x = _mm512_min_ps(_mm512_max_ps(x, _mm512_set1_ps(-87.0)), _mm512_set1_ps(88.0));

@@ -1,15 +1,14 @@
-//! DRQN's training update on burn-flex without autodiff (see [`dtqn_model::fused`]): the
+//! DRQN's training update on burn-flex without autodiff (see the crate's docs): the
 //! input projection of every step in one product, the recurrence as one `[B, h] · [h, 4h]`
 //! product per step, the gate nonlinearities and the cell update fused per row, and the
 //! backward pass through time written out.
 
-use crate::recurrent::RecurrentQNet;
-use dtqn_model::fused::host::{GradList, HostEmbedding, HostHead, HostParam};
-use dtqn_model::fused::kernels::{
-    Buf, MatRef, add_bias, col_sums, lstm_cell, lstm_cell_backward, matmul,
-};
-use dtqn_model::fused::{FusedGradients, HostNet, fused_td_gradients};
-use dtqn_model::update::{TdBatch, UpdateConfig};
+use crate::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostParam};
+use crate::kernels::{Buf, MatRef, add_bias, col_sums, lstm_cell, lstm_cell_backward, matmul};
+use crate::{FusedGradients, FusedUpdate, HostBatch, HostNet, fused_td_gradients};
+use burn::tensor::Device;
+use dtqn_baselines::RecurrentQNet;
+use dtqn_model::update::UpdateConfig;
 
 /// A DRQN on the host.
 struct HostDrqn {
@@ -25,7 +24,7 @@ struct HostDrqn {
 }
 
 struct Cache {
-    embedding: dtqn_model::fused::host::EmbeddingCache,
+    embedding: EmbeddingCache,
     /// LSTM inputs `[n, d_in]`.
     x: Buf,
     /// Gate activations `[n, 4h]`.
@@ -38,12 +37,22 @@ struct Cache {
 }
 
 impl HostDrqn {
-    /// `None` for ADRQN and DARQN (previous-action embedding, soft attention).
-    fn new(net: &RecurrentQNet) -> Option<Self> {
-        if net.action_embedding.is_some() || net.attention.is_some() {
-            return None;
+    /// Why the fused passes cannot run `net` (ADRQN's previous-action embedding, DARQN's soft
+    /// attention), if they cannot.
+    fn unsupported(net: &RecurrentQNet) -> Result<(), &'static str> {
+        if net.action_embedding.is_some() {
+            return Err("ADRQN has no fused update");
         }
-        Some(Self {
+        if net.attention.is_some() {
+            return Err("DARQN has no fused update");
+        }
+        Ok(())
+    }
+
+    /// The host copy of `net`, or why the fused passes cannot run it.
+    fn new(net: &RecurrentQNet) -> Result<Self, &'static str> {
+        Self::unsupported(net)?;
+        Ok(Self {
             embedding: HostEmbedding::new(&net.embedding),
             w_ih: HostParam::new(&net.lstm.weight_ih),
             w_hh: HostParam::new(&net.lstm.weight_hh),
@@ -204,13 +213,19 @@ impl HostNet for HostDrqn {
     }
 }
 
-/// The fused update's gradients for a DRQN `policy` against `target` on burn-flex; `None`
-/// for ADRQN and DARQN, other devices, or `config.fused == false`.
-pub fn drqn_td_gradients(
-    policy: &RecurrentQNet,
-    target: &RecurrentQNet,
-    batch: &TdBatch,
-    config: &UpdateConfig,
-) -> Option<FusedGradients> {
-    fused_td_gradients(batch, config, || Some((HostDrqn::new(policy)?, HostDrqn::new(target)?)))
+impl FusedUpdate for RecurrentQNet {
+    fn fused_support(&self) -> Result<(), &'static str> {
+        HostDrqn::unsupported(self)
+    }
+
+    fn fused_td_gradients(
+        &self,
+        target: &Self,
+        batch: &HostBatch<'_>,
+        config: &UpdateConfig,
+        device: &Device,
+    ) -> Result<FusedGradients, &'static str> {
+        let (p, t) = (HostDrqn::new(self)?, HostDrqn::new(target)?);
+        Ok(fused_td_gradients(p, t, batch, config, device))
+    }
 }

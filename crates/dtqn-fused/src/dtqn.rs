@@ -1,16 +1,18 @@
 //! DTQN's forward and backward passes written out by hand on host buffers.
 
-use super::HostNet;
-use super::attn16;
-use super::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostLinear, HostParam};
-use super::kernels::{
+use crate::attn16;
+use crate::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostLinear, HostParam};
+use crate::kernels::{
     Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
     relu_mask, relu_masked, relu_masked_bias,
 };
-use crate::dtqn::Dtqn;
-use crate::position::PositionKind;
-use crate::transformer::LayerOrder;
+use crate::{FusedGradients, FusedUpdate, HostBatch, HostNet, fused_td_gradients};
 use burn::nn::LayerNorm;
+use burn::tensor::Device;
+use dtqn_model::Dtqn;
+use dtqn_model::position::PositionKind;
+use dtqn_model::transformer::LayerOrder;
+use dtqn_model::update::UpdateConfig;
 
 /// burn's default LayerNorm ε, which every DTQN LayerNorm uses.
 const LN_EPS: f32 = 1e-5;
@@ -114,15 +116,24 @@ pub(crate) struct Cache {
 }
 
 impl HostDtqn {
-    /// The host copy of `net`, or `None` when it uses something the fused passes do not
-    /// implement (GRU gates, dropout).
-    pub(crate) fn new(net: &Dtqn) -> Option<Self> {
-        if net.dropout.prob != 0.0
-            || net.layers.iter().any(|l| l.dropout.prob != 0.0)
-            || net.gates.iter().any(|g| g.attention.gru.is_some() || g.ffn.gru.is_some())
-        {
-            return None;
+    /// What in `net` the fused passes do not implement, if anything.
+    fn unsupported(net: &Dtqn) -> Result<(), &'static str> {
+        if net.dropout.prob != 0.0 || net.layers.iter().any(|l| l.dropout.prob != 0.0) {
+            return Err("DTQN with dropout has no fused update");
         }
+        if net.gates.iter().any(|g| g.attention.gru.is_some() || g.ffn.gru.is_some()) {
+            return Err("DTQN with GRU gates has no fused update");
+        }
+        let order = net.layers.first().map_or(LayerOrder::PostNorm, |l| l.order);
+        if net.layers.iter().any(|l| l.order != order) {
+            return Err("DTQN with mixed layer orders has no fused update");
+        }
+        Ok(())
+    }
+
+    /// The host copy of `net`, or why the fused passes cannot run it.
+    pub(crate) fn new(net: &Dtqn) -> Result<Self, &'static str> {
+        Self::unsupported(net)?;
         let embedding = HostEmbedding::new(&net.embedding);
         let position = net
             .position
@@ -142,10 +153,7 @@ impl HostDtqn {
             })
             .collect();
         let order = net.layers.first().map_or(LayerOrder::PostNorm, |l| l.order);
-        if net.layers.iter().any(|l| l.order != order) {
-            return None;
-        }
-        Some(Self {
+        Ok(Self {
             embedding,
             position,
             heads: net.layers.first().map_or(1, |l| l.attention.n_heads),
@@ -397,5 +405,22 @@ impl HostNet for HostDtqn {
 
     fn n_actions(&self) -> usize {
         self.n_actions
+    }
+}
+
+impl FusedUpdate for Dtqn {
+    fn fused_support(&self) -> Result<(), &'static str> {
+        HostDtqn::unsupported(self)
+    }
+
+    fn fused_td_gradients(
+        &self,
+        target: &Self,
+        batch: &HostBatch<'_>,
+        config: &UpdateConfig,
+        device: &Device,
+    ) -> Result<FusedGradients, &'static str> {
+        let (p, t) = (HostDtqn::new(self)?, HostDtqn::new(target)?);
+        Ok(fused_td_gradients(p, t, batch, config, device))
     }
 }

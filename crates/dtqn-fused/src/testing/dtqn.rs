@@ -1,12 +1,13 @@
 //! The fused CPU update computes the same gradients and statistics as burn's autodiff.
 
+use super::{Vecs, warmed_agreement};
+use crate::FusedUpdate;
 use burn::tensor::Device;
-use dtqn_model::fused::warmed_agreement;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
-use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig};
-use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetwork, QNetworkConfig};
+use dtqn_model::update::{LossPositions, UpdateConfig};
+use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetworkConfig};
 
 fn compare(spec: InputSpec, cfg: DtqnConfig, config: UpdateConfig) {
     let a = warmed_agreement(&cfg, &spec, &config, 6).expect("a fused path");
@@ -25,7 +26,6 @@ fn config() -> UpdateConfig {
         max_grad_norm: None,
         loss_positions: LossPositions::All,
         mask_padding: false,
-        fused: true,
     }
 }
 
@@ -93,25 +93,23 @@ fn sixteen_wide_heads() {
 fn gru_gates_and_dropout_fall_back_to_autodiff() {
     let spec = spec(ObsKind::Discrete { vocab_size: 7 });
     let device = Device::flex();
-    let batch = TdBatch::random_padded(&spec, 2, 1, &device);
+    let batch = Vecs::random_padded(&spec, 2, 1);
     for cfg in [
         DtqnConfig { gate: GateKind::Gru, ..net(LayerOrder::PostNorm, PositionKind::Learned) },
         DtqnConfig { dropout: 0.1, ..net(LayerOrder::PostNorm, PositionKind::Learned) },
     ] {
         let policy = cfg.init(&spec, 1, &device.clone().autodiff());
         let target = cfg.init(&spec, 2, &device);
-        assert!(policy.fused_td_gradients(&target, &batch, &config()).is_none());
+        assert!(policy.fused_td_gradients(&target, &batch.host(), &config(), &device).is_err());
+        assert!(policy.fused_support().is_err());
     }
 }
 
 #[test]
-fn the_switch_turns_the_fused_path_off() {
+fn the_default_dtqn_has_a_fused_update_on_flex_only() {
     let spec = spec(ObsKind::Discrete { vocab_size: 7 });
-    let cfg = net(LayerOrder::PostNorm, PositionKind::Learned);
     let device = Device::flex();
-    let policy = cfg.init(&spec, 1, &device.clone().autodiff());
-    let target = cfg.init(&spec, 2, &device);
-    let batch = TdBatch::random_padded(&spec, 2, 1, &device);
-    let off = UpdateConfig { fused: false, ..config() };
-    assert!(policy.fused_td_gradients(&target, &batch, &off).is_none());
+    let policy = net(LayerOrder::PostNorm, PositionKind::Learned).init(&spec, 1, &device);
+    assert_eq!(policy.fused_support(), Ok(()));
+    assert!(crate::runs_on(&device) && crate::runs_on(&device.clone().autodiff()));
 }

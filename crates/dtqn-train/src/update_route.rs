@@ -1,0 +1,149 @@
+//! Which computation a run's updates take — the fused CPU update of `dtqn-fused` or burn's
+//! autodiff — chosen once when the run starts ([`UpdateRoute::choose`], said by `dtqn train`),
+//! and the gradients of one batch on that route. The training loop, `dtqn bench` and
+//! `dtqn parity` all go through [`UpdateRoute::gradients`]; removing the fused route is removing
+//! its arm here.
+
+use burn::optim::GradientsParams;
+use burn::tensor::Device;
+use dtqn_fused::{FusedUpdate, HostBatch};
+use dtqn_model::update::{TdBatch, UpdateConfig, UpdateStats, td_gradients};
+use dtqn_replay::SequenceBatch;
+
+/// The route of a run's gradient computations.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum UpdateRoute {
+    /// The network's fused CPU passes on burn-flex (`dtqn-fused`).
+    Fused,
+    /// burn's autodiff, and why the fused route does not run.
+    Autodiff {
+        /// The reason, for the run's start message.
+        why: String,
+    },
+}
+
+impl UpdateRoute {
+    /// The fused route where `policy` has one, the device is burn-flex and `enabled`
+    /// (`train.fused_cpu_update`); autodiff otherwise, with the first reason that applies.
+    pub fn choose<N: FusedUpdate>(policy: &N, device: &Device, enabled: bool) -> Self {
+        let why = if !enabled {
+            "train.fused_cpu_update = false".to_string()
+        } else if !dtqn_fused::runs_on(device) {
+            "the fused update runs on burn-flex only".to_string()
+        } else if let Err(why) = policy.fused_support() {
+            why.to_string()
+        } else {
+            return Self::Fused;
+        };
+        Self::Autodiff { why }
+    }
+
+    /// One line for the start of a run.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Fused => "update path: fused CPU passes (dtqn-fused)".to_string(),
+            Self::Autodiff { why } => format!("update path: burn autodiff ({why})"),
+        }
+    }
+
+    /// The clipped gradients of the TD loss of `batch` for `policy` against `target`, with the
+    /// update's statistics. The fused route reads the batch's host vectors as they are; the
+    /// autodiff route makes its tensors on `device`.
+    pub fn gradients<N: FusedUpdate>(
+        &self,
+        policy: &N,
+        target: &N,
+        batch: &SequenceBatch,
+        config: &UpdateConfig,
+        device: &Device,
+    ) -> anyhow::Result<(GradientsParams, UpdateStats)> {
+        match self {
+            Self::Fused => {
+                let view = HostBatch {
+                    b: batch.batch_size,
+                    l: batch.context_len,
+                    obs: &batch.obs,
+                    next_obs: &batch.next_obs,
+                    actions: &batch.actions,
+                    rewards: &batch.rewards,
+                    dones: &batch.dones,
+                    valid: &batch.valid,
+                };
+                let f = policy
+                    .fused_td_gradients(target, &view, config, device)
+                    .map_err(|why| anyhow::anyhow!("the fused update failed: {why}"))?;
+                Ok((f.grads, f.stats))
+            }
+            Self::Autodiff { .. } => {
+                Ok(td_gradients(policy, target, &tensors(batch, device), config))
+            }
+        }
+    }
+}
+
+/// The tensors of a batch, on `device`.
+pub fn tensors(b: &SequenceBatch, device: &Device) -> TdBatch {
+    TdBatch::from_vecs(
+        b.batch_size,
+        b.context_len,
+        b.obs_dim,
+        b.obs.clone(),
+        b.next_obs.clone(),
+        b.actions.clone(),
+        b.rewards.clone(),
+        b.dones.clone(),
+        b.valid.clone(),
+        device,
+    )
+}
+
+/// A batch read back from its tensors, for benchmarks that start from a synthetic `TdBatch`.
+pub fn host_batch(t: &TdBatch) -> SequenceBatch {
+    let floats = |x: burn::tensor::TensorData| x.convert::<f32>().try_to_vec::<f32>().expect("f32");
+    let [b, k, d] = t.obs.dims();
+    SequenceBatch {
+        batch_size: b,
+        context_len: k,
+        obs_dim: d,
+        obs: floats(t.obs.to_data()),
+        next_obs: floats(t.next_obs.to_data()),
+        actions: t.actions.to_data().convert::<i64>().try_to_vec::<i64>().expect("i64"),
+        rewards: floats(t.rewards.to_data()),
+        dones: floats(t.dones.to_data()),
+        valid: floats(t.valid.to_data()).into_iter().map(|v| v > 0.5).collect(),
+        episode_lengths: Vec::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dtqn_baselines::{AdrqnConfig, DqnConfig};
+    use dtqn_model::gate::GateKind;
+    use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetworkConfig};
+
+    #[test]
+    fn the_route_is_fused_only_where_it_can_be_and_says_why_not() {
+        let spec = InputSpec {
+            obs_dim: 2,
+            obs_kind: ObsKind::Discrete { vocab_size: 5 },
+            n_actions: 3,
+            context_len: 4,
+            pad_value: 4.0,
+        };
+        let flex = Device::flex();
+        let dtqn = DtqnConfig { d_model: 8, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
+        let net = dtqn.init(&spec, 1, &flex);
+        assert_eq!(UpdateRoute::choose(&net, &flex, true), UpdateRoute::Fused);
+        let off = UpdateRoute::choose(&net, &flex, false);
+        assert!(off.describe().contains("train.fused_cpu_update = false"), "{off:?}");
+        let gated = DtqnConfig { gate: GateKind::Gru, ..dtqn }.init(&spec, 1, &flex);
+        let why = UpdateRoute::choose(&gated, &flex, true).describe();
+        assert!(why.contains("autodiff (DTQN with GRU gates has no fused update)"), "{why}");
+        let dqn = DqnConfig { d_model: 8, obs_embed_per_dim: 4 }.init(&spec, 1, &flex);
+        assert!(UpdateRoute::choose(&dqn, &flex, true).describe().contains("DQN has no fused"));
+        let adrqn = AdrqnConfig { d_model: 8, obs_embed_per_dim: 4, reference_batch: 2 };
+        let adrqn = adrqn.init(&spec, 1, &flex);
+        assert!(UpdateRoute::choose(&adrqn, &flex, true).describe().contains("ADRQN"));
+    }
+}
