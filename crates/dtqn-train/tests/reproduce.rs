@@ -65,7 +65,7 @@ fn dry_run_prints_a_plan_and_an_estimate_for_every_id() {
         "all",
         "--dry-run",
         "--scale",
-        "paper",
+        "laptop",
         "--out",
         dir.path().to_str().unwrap(),
     ]);
@@ -77,6 +77,12 @@ fn dry_run_prints_a_plan_and_an_estimate_for_every_id() {
             "{id}: {out}"
         );
     }
+    // Every planned run carries its estimate, once: a run that several ids share says so.
+    let runs: Vec<&str> = out.lines().filter(|l| l.contains(" seed=")).collect();
+    assert!(runs.len() > 100, "{out}");
+    let estimated = |l: &&str| l.contains(" estimate=") && l.ends_with("min");
+    assert!(runs.iter().all(|l| estimated(l) || l.ends_with(" (planned above)")), "{out}");
+    assert!(runs.iter().filter(|l| estimated(l)).count() > 50, "{out}");
     let total = out.lines().last().unwrap();
     assert!(total.starts_with("total: ") && total.contains("estimated"), "{total}");
     assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none(), "a dry run writes nothing");

@@ -80,7 +80,11 @@ pub(super) fn dry_run(
                 r.series.key(),
                 r.seed,
                 c.steps,
-                if finished { " (finished)" } else { "" },
+                match (finished, new) {
+                    (true, _) => " (finished)",
+                    (false, false) => " (planned above)",
+                    (false, true) => "",
+                },
                 estimate
             );
         }
