@@ -10,7 +10,7 @@ use criterion::{Criterion, criterion_main};
 use dtqn_baselines::{AttnConfig, DrqnConfig};
 use dtqn_model::position::PositionKind;
 use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
-use dtqn_model::{InputSpec, ObsKind, QNetworkConfig};
+use dtqn_model::{InputSpec, QNetworkConfig};
 use std::time::Duration;
 
 /// The allocator the `dtqn` binary uses (it reuses freed tensor memory).
@@ -19,16 +19,9 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 const B: usize = 32;
 const K: usize = 50;
-const D: usize = 6;
 
 fn gridverse() -> InputSpec {
-    InputSpec {
-        obs_dim: D,
-        obs_kind: ObsKind::Discrete { vocab_size: 23 },
-        n_actions: 6,
-        context_len: K,
-        pad_value: 22.0,
-    }
+    InputSpec::paper_gridverse(K)
 }
 
 fn time_update<C: QNetworkConfig>(c: &mut Criterion, name: &str, cfg: C) {

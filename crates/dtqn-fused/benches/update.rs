@@ -12,7 +12,7 @@ use criterion::{Criterion, criterion_main};
 use dtqn_baselines::DrqnConfig;
 use dtqn_fused::{FusedUpdate, HostBatch};
 use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, apply_gradients};
-use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetworkConfig};
+use dtqn_model::{DtqnConfig, InputSpec, QNetworkConfig};
 use std::time::Duration;
 
 /// The allocator the `dtqn` binary uses.
@@ -21,16 +21,9 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 const B: usize = 32;
 const K: usize = 50;
-const D: usize = 6;
 
 fn gridverse() -> InputSpec {
-    InputSpec {
-        obs_dim: D,
-        obs_kind: ObsKind::Discrete { vocab_size: 23 },
-        n_actions: 6,
-        context_len: K,
-        pad_value: 22.0,
-    }
+    InputSpec::paper_gridverse(K)
 }
 
 fn host<const N: usize, T: burn::tensor::Element>(t: &Tensor<N>) -> Vec<T> {

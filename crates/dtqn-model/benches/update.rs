@@ -13,7 +13,7 @@ use burn::optim::AdamConfig;
 use burn::tensor::{Device, Tensor, TensorData};
 use criterion::{Criterion, criterion_main};
 use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, td_update};
-use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetwork, QNetworkConfig};
+use dtqn_model::{DtqnConfig, InputSpec, QNetwork, QNetworkConfig};
 use std::time::Duration;
 
 /// The allocator the `dtqn` binary uses (it reuses freed tensor memory).
@@ -25,13 +25,7 @@ const K: usize = 50;
 const D: usize = 6;
 
 fn gridverse() -> InputSpec {
-    InputSpec {
-        obs_dim: D,
-        obs_kind: ObsKind::Discrete { vocab_size: 23 },
-        n_actions: 6,
-        context_len: K,
-        pad_value: 22.0,
-    }
+    InputSpec::paper_gridverse(K)
 }
 
 fn bench(c: &mut Criterion) {

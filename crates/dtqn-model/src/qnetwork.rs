@@ -35,6 +35,21 @@ pub struct InputSpec {
     pub pad_value: f32,
 }
 
+impl InputSpec {
+    /// The paper's Gridverse memory input with context length `k`: 6 integer features over a
+    /// 23-row vocabulary (padding 22 included), 6 actions — the configuration the benchmarks and
+    /// `bench/pytorch` time.
+    pub fn paper_gridverse(k: usize) -> Self {
+        Self {
+            obs_dim: 6,
+            obs_kind: ObsKind::Discrete { vocab_size: 23 },
+            n_actions: 6,
+            context_len: k,
+            pad_value: 22.0,
+        }
+    }
+}
+
 /// A batch of training windows with what some networks read besides the observations.
 #[derive(Clone, Debug)]
 pub struct Windows {
