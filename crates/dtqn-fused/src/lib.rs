@@ -113,29 +113,20 @@ macro_rules! no_fused_update {
 no_fused_update!(Dqn, "DQN has no fused update");
 no_fused_update!(Attn, "ATTN has no fused update");
 
-/// The batch in the forms the passes read: actions as indices, the mask as 0/1 floats.
+/// The batch with the two fields the passes read in another form: actions as indices, the mask
+/// as 0/1 floats.
 struct Prepared<'a> {
-    b: usize,
-    l: usize,
-    obs: &'a [f32],
-    next_obs: &'a [f32],
+    raw: HostBatch<'a>,
     actions: Vec<usize>,
-    rewards: &'a [f32],
-    dones: &'a [f32],
     valid: Vec<f32>,
 }
 
 impl<'a> Prepared<'a> {
-    fn new(batch: &HostBatch<'a>) -> Self {
+    fn new(raw: HostBatch<'a>) -> Self {
         Self {
-            b: batch.b,
-            l: batch.l,
-            obs: batch.obs,
-            next_obs: batch.next_obs,
-            actions: batch.actions.iter().map(|&a| a as usize).collect(),
-            rewards: batch.rewards,
-            dones: batch.dones,
-            valid: batch.valid.iter().map(|&v| if v { 1.0 } else { 0.0 }).collect(),
+            actions: raw.actions.iter().map(|&a| a as usize).collect(),
+            valid: raw.valid.iter().map(|&v| if v { 1.0 } else { 0.0 }).collect(),
+            raw,
         }
     }
 }
@@ -151,7 +142,7 @@ fn td_loss(
     n_actions: usize,
     config: &UpdateConfig,
 ) -> (Vec<f32>, UpdateStats) {
-    let (b, l) = (batch.b, batch.l);
+    let (b, l) = (batch.raw.b, batch.raw.l);
     let n = b * l;
     let mut dq = vec![0.0; n * n_actions];
     let selected = |row: usize| config.loss_positions == LossPositions::All || row % l == l - 1;
@@ -165,7 +156,7 @@ fn td_loss(
         let best =
             next.iter().enumerate().fold(0, |best, (a, &v)| if v > next[best] { a } else { best });
         let value = q_next_target[row * n_actions + best];
-        let y = batch.rewards[row] + (1.0 - batch.dones[row]) * (value * config.gamma);
+        let y = batch.raw.rewards[row] + (1.0 - batch.raw.dones[row]) * (value * config.gamma);
         let a = batch.actions[row];
         assert!(a < n_actions, "action {a} out of range for {n_actions} actions");
         let qa = q[row * n_actions + a];
@@ -221,7 +212,7 @@ impl Stats {
 }
 
 /// A network's forward and backward passes on host buffers, for [`fused_td_gradients`].
-pub trait HostNet {
+pub(crate) trait HostNet {
     /// What the backward needs from a forward.
     type Cache;
     /// Q-values `[B·L, n_actions]` of windows `obs` (`[B, L, features]`; `valid` `[B, L]`
@@ -257,11 +248,11 @@ fn fused_td_gradients<H: HostNet>(
     config: &UpdateConfig,
     device: &Device,
 ) -> FusedGradients {
-    let hb = Prepared::new(batch);
-    let (b, l, valid) = (hb.b, hb.l, &hb.valid);
-    let (q_next_policy, _) = policy.forward(hb.next_obs, valid, b, l, false);
-    let (q_next_target, _) = target.forward(hb.next_obs, valid, b, l, false);
-    let (q, cache) = policy.forward(hb.obs, valid, b, l, true);
+    let hb = Prepared::new(*batch);
+    let (b, l, valid) = (batch.b, batch.l, &hb.valid);
+    let (q_next_policy, _) = policy.forward(batch.next_obs, valid, b, l, false);
+    let (q_next_target, _) = target.forward(batch.next_obs, valid, b, l, false);
+    let (q, cache) = policy.forward(batch.obs, valid, b, l, true);
     let (dq, mut stats) =
         td_loss(&q, &q_next_policy, &q_next_target, &hb, policy.n_actions(), config);
     let mut grads = policy.backward(&cache, &dq, valid, b, l);

@@ -584,6 +584,7 @@ fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow::Result<()>
         cfg.train.context_len
     );
     let r = trainer::bench(&cfg, steps, prefill)?;
+    eprintln!("{}", r.update_route);
     println!("steps: {}", r.steps);
     println!("steps_per_s: {:.3}", r.steps_per_s);
     println!("update_ms_median: {:.3}", r.update_ms_median);
@@ -605,6 +606,7 @@ fn cmd_bench_update(args: &NetworkArgs, reps: usize, warmup: usize) -> anyhow::R
         cfg.network.d_model
     );
     let r = trainer::bench_update(&cfg, reps, warmup)?;
+    eprintln!("{}", r.update_route);
     println!("update_ms_median: {:.3}", r.update_ms_median);
     println!("act_ms_median: {:.4}", r.act_ms_median);
     Ok(())

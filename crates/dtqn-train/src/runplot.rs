@@ -3,7 +3,6 @@
 
 use crate::config::RunConfig;
 use crate::networks::{ModelKind, NETWORKS, by_label};
-use crate::reproduce::domain_title;
 use anyhow::{Context, bail};
 use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis};
 use dtqn_analysis::table::write_aggregated_csv;
@@ -132,7 +131,7 @@ pub fn plot_runs(
                 milestone_rows(&mut table, &domain, side);
             }
             Panel {
-                title: domain_title(&domain),
+                title: dtqn_envs::registry::title(&domain),
                 series: series
                     .into_values()
                     .enumerate()

@@ -8,6 +8,7 @@ use anyhow::{Context, bail};
 use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis};
 use dtqn_analysis::table::{Table, write_aggregated_csv};
 use dtqn_analysis::{EvalRecord, Metric, aggregate, final_success, mean_stderr};
+use dtqn_envs::registry::title;
 use std::path::{Path, PathBuf};
 
 fn load_runs(runs: &[&PlannedRun]) -> anyhow::Result<Vec<Vec<EvalRecord>>> {
@@ -20,11 +21,6 @@ fn load_runs(runs: &[&PlannedRun]) -> anyhow::Result<Vec<Vec<EvalRecord>>> {
             Ok(dtqn_analysis::read_eval_log(&path, false)?)
         })
         .collect()
-}
-
-/// A domain's title in figures and tables (the environment registry's).
-pub(crate) fn domain_title(domain: &str) -> String {
-    dtqn_envs::registry::title(domain)
 }
 
 /// Learning-curve panels of `spec` from its runs.
@@ -47,7 +43,7 @@ pub fn curve_panels(
             let color = if spec.id == "fig7" && s == DTQN { LEARNED_POSITIONS } else { s.color() };
             series.push(Series { label, color, points: aggregate(&logs, metric) });
         }
-        panels.push(Panel { title: domain_title(domain), series, x: XAxis::Steps });
+        panels.push(Panel { title: title(domain), series, x: XAxis::Steps });
     }
     Ok(panels)
 }
@@ -94,7 +90,7 @@ pub fn draw(
             let run = runs.first().context("an attention figure needs its run")?;
             crate::figures::attention_figure(
                 run,
-                &format!("{} — {}", spec.id, domain_title(run.domain)),
+                &format!("{} — {}", spec.id, title(run.domain)),
                 &stem,
             )?;
             written.extend(["png", "svg", "csv"].map(|e| stem.with_extension(e)));
@@ -125,7 +121,7 @@ fn pct(mean: f64, se: f64) -> String {
 
 fn ablation_table(spec: &FigureSpec, runs: &[PlannedRun]) -> anyhow::Result<Table> {
     let mut columns = vec!["variant".to_string()];
-    columns.extend(spec.domains.iter().map(|d| domain_title(d)));
+    columns.extend(spec.domains.iter().map(|d| title(d)));
     columns.push("Average".into());
     let section = |s: SeriesKind| match s {
         SeriesKind::GateIdentity | SeriesKind::Gate | SeriesKind::Identity => {
@@ -179,7 +175,7 @@ fn hyperparameter_table(spec: &FigureSpec, scale: Scale) -> anyhow::Result<Table
     let mut columns = vec!["hyperparameter".to_string()];
     let cfgs: Vec<RunConfig> =
         spec.domains.iter().map(|d| scale.config(d, DTQN, 1)).collect::<anyhow::Result<_>>()?;
-    columns.extend(spec.domains.iter().map(|d| domain_title(d)));
+    columns.extend(spec.domains.iter().map(|d| title(d)));
     let row = |name: &str, f: &dyn Fn(&RunConfig) -> String| {
         let mut cells = vec![name.to_string()];
         cells.extend(cfgs.iter().map(f));

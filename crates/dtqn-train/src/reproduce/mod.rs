@@ -18,7 +18,6 @@ pub mod runner;
 
 pub use crate::scale::Scale;
 pub use catalogue::{FigureKind, FigureSpec, IDS, SeriesKind, figure};
-pub(crate) use draw::domain_title;
 pub use draw::{curve_panels, draw};
 pub use dry_run::measure_step_secs;
 pub use runner::{PlannedRun, execute, plan};
