@@ -59,7 +59,13 @@ impl CarFlag {
         Self {
             spec: EnvSpec {
                 name: "car-flag".into(),
-                observation: ObservationSpec::Continuous { dim: 3, pad: -5.0 },
+                observation: ObservationSpec::Continuous {
+                    dim: 3,
+                    pad: -5.0,
+                    // The original's declared `Box`: position, velocity, the priest's direction.
+                    low: vec![MIN_POS, -MAX_SPEED, -1.0],
+                    high: vec![MAX_POS, MAX_SPEED, 1.0],
+                },
                 n_actions: 3,
                 max_episode_steps: None,
             },

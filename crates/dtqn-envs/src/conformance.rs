@@ -7,7 +7,7 @@
 //! checking that outcome is possible) and compares everything else exactly.
 
 use crate::car_flag::{CarFlag, CarFlagState};
-use crate::env::{EnvError, Step};
+use crate::env::{EnvError, EnvSpec, Environment, Observation, Step};
 use crate::gridverse::{Grid, Gridverse, Pose};
 use crate::memory_cards::MemoryCards;
 use crate::pomdp::{HALLWAY, HEAVENHELL_3, PomdpEnv, parse_pomdp};
@@ -56,6 +56,90 @@ enum Replayer {
     Car(CarFlag),
     Cards(MemoryCards),
     Pomdp(PomdpEnv),
+}
+
+/// A domain that replays recorded episodes, usable wherever an [`Environment`] is (wrapped in a
+/// [`crate::TimeLimit`], behind the Python API): [`RecordedEnv::restore`] puts it in an episode's
+/// recorded start state, and a step after [`RecordedEnv::expect_step`] takes that step's recorded
+/// random outcome (after checking it is possible) and checks the recorded hidden state (the
+/// Gridverse agent's pose, the POMDP state). Without a record a step is the domain's own.
+pub struct RecordedEnv {
+    replayer: Replayer,
+    record: Option<Value>,
+}
+
+impl RecordedEnv {
+    /// The domain an episode of a conformance file was recorded on (its `env` key, and the
+    /// header fields that size it: `num_actions`, `init.state.height`).
+    pub fn for_episode(episode: &Value) -> Result<Self, ConformanceError> {
+        let key = episode["env"].as_str().ok_or_else(|| ConformanceError::Malformed {
+            line: 1,
+            message: "`env` missing".into(),
+        })?;
+        Ok(Self { replayer: Replayer::for_key(key, episode)?, record: None })
+    }
+
+    /// Puts the domain in a recorded start state (`init.state`) and returns its observation.
+    pub fn restore(&mut self, state: &Value) -> Result<Observation, EnvError> {
+        self.record = None;
+        self.replayer.restore(state).map_err(EnvError::BadState)
+    }
+
+    /// The record of the next step (`{"a", "obs", "state", …}` as the file holds it).
+    pub fn expect_step(&mut self, record: Value) {
+        self.record = Some(record);
+    }
+
+    /// Whether `step` counts as a success event the way the recording defines it.
+    pub fn success_event(&self, step: &Step) -> bool {
+        self.replayer.success_event(step)
+    }
+
+    fn env(&self) -> &dyn Environment {
+        match &self.replayer {
+            Replayer::Grid(e) => e,
+            Replayer::Car(e) => e,
+            Replayer::Cards(e) => e,
+            Replayer::Pomdp(e) => e,
+        }
+    }
+
+    fn env_mut(&mut self) -> &mut dyn Environment {
+        match &mut self.replayer {
+            Replayer::Grid(e) => e,
+            Replayer::Car(e) => e,
+            Replayer::Cards(e) => e,
+            Replayer::Pomdp(e) => e,
+        }
+    }
+}
+
+impl Environment for RecordedEnv {
+    fn spec(&self) -> &EnvSpec {
+        self.env().spec()
+    }
+    fn reset(&mut self, seed: Option<u64>) -> Observation {
+        self.record = None;
+        self.env_mut().reset(seed)
+    }
+    fn step(&mut self, action: usize) -> Result<Step, EnvError> {
+        match self.record.take() {
+            Some(rec) => self.replayer.step(action, &rec),
+            None => self.env_mut().step(action),
+        }
+    }
+    fn save_state(&self) -> Value {
+        self.env().save_state()
+    }
+    fn load_state(&mut self, state: &Value) -> Result<(), EnvError> {
+        self.env_mut().load_state(state)
+    }
+    fn render(&self) -> String {
+        self.env().render()
+    }
+    fn render_rgb(&self) -> Option<(u32, u32, Vec<u8>)> {
+        self.env().render_rgb()
+    }
 }
 
 impl Replayer {
@@ -127,34 +211,34 @@ impl Replayer {
         }
     }
 
-    fn step(&mut self, action: usize, rec: &Value) -> Result<Step, String> {
+    fn step(&mut self, action: usize, rec: &Value) -> Result<Step, EnvError> {
+        let bad = EnvError::BadState;
         match self {
             Replayer::Grid(env) => {
-                use crate::env::Environment;
-                let step = env.step(action).map_err(|e| e.to_string())?;
-                let expect = pose_of(&rec["state"]["agent"])?;
+                let step = env.step(action)?;
+                let expect = pose_of(&rec["state"]["agent"]).map_err(bad)?;
                 if env.agent() != expect {
-                    return Err(format!("state.agent: expected {expect:?}, got {:?}", env.agent()));
+                    let got = env.agent();
+                    return Err(bad(format!("state.agent: expected {expect:?}, got {got:?}")));
                 }
                 Ok(step)
             }
-            Replayer::Car(env) => {
-                use crate::env::Environment;
-                env.step(action).map_err(|e| e.to_string())
-            }
+            Replayer::Car(env) => env.step(action),
             Replayer::Cards(env) => {
-                let next = rec["state"]["current"].as_u64().ok_or("state.current missing")?;
-                env.step_with(action, next as usize).map_err(|e| e.to_string())
+                let next =
+                    rec["state"]["current"].as_u64().ok_or(bad("state.current missing".into()))?;
+                env.step_with(action, next as usize)
             }
             Replayer::Pomdp(env) => {
-                let s2 = rec["state"]["s_sampled"].as_u64().ok_or("state.s_sampled missing")?;
-                let o = rec["obs"].as_u64().ok_or("obs is not an integer")?;
-                let step =
-                    env.step_with(action, s2 as usize, o as usize).map_err(|e| e.to_string())?;
-                let expect_s = rec["state"]["s"].as_i64().ok_or("state.s missing")?;
+                let s2 = rec["state"]["s_sampled"]
+                    .as_u64()
+                    .ok_or(bad("state.s_sampled missing".into()))?;
+                let o = rec["obs"].as_u64().ok_or(bad("obs is not an integer".into()))?;
+                let step = env.step_with(action, s2 as usize, o as usize)?;
+                let expect_s = rec["state"]["s"].as_i64().ok_or(bad("state.s missing".into()))?;
                 let got_s = env.current_state().map_or(-1, |s| s as i64);
                 if expect_s != got_s {
-                    return Err(format!("state.s: expected {expect_s}, got {got_s}"));
+                    return Err(bad(format!("state.s: expected {expect_s}, got {got_s}")));
                 }
                 Ok(step)
             }
@@ -185,15 +269,14 @@ fn obs_of(v: &Value) -> Option<Vec<f64>> {
 
 /// Replays one episode; `Err` names the first differing step and field.
 pub fn replay_episode(episode: &Value) -> Result<(), String> {
-    let key = episode["env"].as_str().ok_or("`env` missing")?;
-    let mut env = Replayer::for_key(key, episode).map_err(|e| e.to_string())?;
+    let mut env = RecordedEnv::for_episode(episode).map_err(|e| e.to_string())?;
     replay_with(&mut env, episode)
 }
 
 /// Replays one episode on `env` (whose state the episode's start state replaces).
-fn replay_with(env: &mut Replayer, episode: &Value) -> Result<(), String> {
+fn replay_with(env: &mut RecordedEnv, episode: &Value) -> Result<(), String> {
     let limit = episode["max_episode_steps"].as_u64();
-    let first = env.restore(&episode["init"]["state"])?;
+    let first = env.restore(&episode["init"]["state"]).map_err(|e| e.to_string())?;
     let expected = obs_of(&episode["init"]["obs"]).ok_or("init.obs missing")?;
     if first != expected {
         return Err(format!("init.obs: expected {expected:?}, got {first:?}"));
@@ -206,7 +289,8 @@ fn replay_with(env: &mut Replayer, episode: &Value) -> Result<(), String> {
             format!("step {i}: {field}: expected {e:?}, got {g:?}")
         };
         let action = rec["a"].as_u64().ok_or_else(|| format!("step {i}: `a` missing"))? as usize;
-        let mut step = env.step(action, rec).map_err(|e| format!("step {i}: {e}"))?;
+        env.expect_step(rec.clone());
+        let mut step = env.step(action).map_err(|e| format!("step {i}: {e}"))?;
         if let Some(limit) = limit {
             step.truncated = (i as u64 + 1) >= limit && !step.terminated;
         }
@@ -263,7 +347,7 @@ fn replay_with(env: &mut Replayer, episode: &Value) -> Result<(), String> {
 pub fn replay_jsonl(text: &str) -> Result<FileReport, ConformanceError> {
     let mut report = FileReport::default();
     // One replayer per environment key (building a POMDP one parses its model file).
-    let mut replayers: std::collections::HashMap<String, Replayer> = Default::default();
+    let mut replayers: std::collections::HashMap<String, RecordedEnv> = Default::default();
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let episode: Value = serde_json::from_str(line)
             .map_err(|e| ConformanceError::Malformed { line: i + 1, message: e.to_string() })?;
@@ -276,7 +360,7 @@ pub fn replay_jsonl(text: &str) -> Result<FileReport, ConformanceError> {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
             // Fails fast on domains we cannot replay at all.
             std::collections::hash_map::Entry::Vacant(e) => {
-                e.insert(Replayer::for_key(key, &episode)?)
+                e.insert(RecordedEnv::for_episode(&episode)?)
             }
         };
         report.episodes += 1;

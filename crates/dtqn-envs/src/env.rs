@@ -35,6 +35,12 @@ pub enum ObservationSpec {
         dim: usize,
         /// The padding value used for empty window slots (outside the feature range).
         pad: f64,
+        /// Lower bound of each feature as the original declares it (empty: unbounded).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        low: Vec<f64>,
+        /// Upper bound of each feature as the original declares it (empty: unbounded).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        high: Vec<f64>,
     },
 }
 
@@ -54,7 +60,7 @@ impl ObservationSpec {
         match self {
             Self::Discrete { n } => vec![f64::from(*n)],
             Self::MultiDiscrete { nvec } => nvec.iter().map(|&v| f64::from(v) + 1.0).collect(),
-            Self::Continuous { dim, pad } => vec![*pad; *dim],
+            Self::Continuous { dim, pad, .. } => vec![*pad; *dim],
         }
     }
 
@@ -76,7 +82,13 @@ impl ObservationSpec {
             Self::MultiDiscrete { nvec } => {
                 obs.len() == nvec.len() && obs.iter().zip(nvec).all(|(&x, &n)| int_in(x, n))
             }
-            Self::Continuous { dim, .. } => obs.len() == *dim && obs.iter().all(|x| x.is_finite()),
+            Self::Continuous { dim, low, high, .. } => {
+                let within = |i: usize, x: f64| {
+                    low.get(i).is_none_or(|&l| x >= l) && high.get(i).is_none_or(|&h| x <= h)
+                };
+                obs.len() == *dim
+                    && obs.iter().enumerate().all(|(i, &x)| x.is_finite() && within(i, x))
+            }
         }
     }
 
@@ -178,6 +190,11 @@ pub trait Environment: Send {
     fn render(&self) -> String {
         String::new()
     }
+    /// Draws the current state as an RGB image, `(height, width, rows of RGB bytes)`, where the
+    /// domain has a drawing (Gridverse, with the `draw` feature: the paper's Figure 3).
+    fn render_rgb(&self) -> Option<(u32, u32, Vec<u8>)> {
+        None
+    }
 }
 
 impl<E: Environment + ?Sized> Environment for Box<E> {
@@ -198,6 +215,9 @@ impl<E: Environment + ?Sized> Environment for Box<E> {
     }
     fn render(&self) -> String {
         (**self).render()
+    }
+    fn render_rgb(&self) -> Option<(u32, u32, Vec<u8>)> {
+        (**self).render_rgb()
     }
 }
 

@@ -357,6 +357,11 @@ impl Environment for Gridverse {
         Ok(())
     }
 
+    #[cfg(feature = "draw")]
+    fn render_rgb(&self) -> Option<(u32, u32, Vec<u8>)> {
+        crate::draw::state_rgb(self).ok()
+    }
+
     fn render(&self) -> String {
         let s = &self.state;
         let mut out = String::new();

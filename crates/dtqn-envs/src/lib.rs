@@ -11,6 +11,8 @@
 pub mod car_flag;
 pub mod conformance;
 pub mod cue_corridor;
+#[cfg(feature = "draw")]
+pub mod draw;
 pub mod env;
 pub mod gridverse;
 pub mod memory_cards;

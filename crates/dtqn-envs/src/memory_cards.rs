@@ -16,6 +16,11 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
+/// Card `i` of the deck before shuffling: each face `1..=n/2` twice, in order.
+fn deck_card(i: usize) -> u8 {
+    (i / 2 + 1) as u8
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct State {
     rng: EnvRng,
@@ -55,7 +60,7 @@ impl MemoryCards {
             pairs,
             state: State {
                 rng: rng_from_seed(0),
-                cards: (0..n).map(|i| (i / 2 + 1) as u8).collect(),
+                cards: (0..n).map(deck_card).collect(),
                 removed: vec![false; n],
                 current: 0,
                 ended: true,
@@ -162,6 +167,11 @@ impl Environment for MemoryCards {
             self.state.rng = rng_from_seed(seed);
         }
         let s = &mut self.state;
+        // A fresh deck, so that the layout after `reset(Some(seed))` depends on the seed alone
+        // (shuffling the previous layout made it depend on the episodes before).
+        for (i, c) in s.cards.iter_mut().enumerate() {
+            *c = deck_card(i);
+        }
         s.cards.shuffle(&mut s.rng);
         s.removed.iter_mut().for_each(|r| *r = false);
         s.current = s.rng.random_range(0..s.cards.len());
@@ -202,6 +212,17 @@ impl Environment for MemoryCards {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_seeded_reset_depends_on_the_seed_alone() {
+        let mut a = MemoryCards::new(5).unwrap();
+        let mut b = MemoryCards::new(5).unwrap();
+        a.reset(Some(1));
+        a.reset(None);
+        let (first, cards) = (a.reset(Some(123)), a.cards().to_vec());
+        assert_eq!(b.reset(Some(123)), first);
+        assert_eq!(b.cards(), cards);
+    }
 
     #[test]
     fn reset_shows_exactly_one_card() {

@@ -33,6 +33,8 @@ impl EnvConfig {
 pub struct EnvInfo {
     /// Canonical name.
     pub name: &'static str,
+    /// Its id in Gymnasium's registry (namespace `dtqn/`), as the Python package registers it.
+    pub gymnasium_id: &'static str,
     /// Names from the reference code that build the same domain.
     pub aliases: &'static [&'static str],
     /// One line on the domain.
@@ -47,6 +49,7 @@ pub struct EnvInfo {
 
 struct Entry {
     name: &'static str,
+    gymnasium_id: &'static str,
     aliases: &'static [&'static str],
     description: &'static str,
     title: &'static str,
@@ -62,6 +65,7 @@ fn pomdp(name: &str, text: &str) -> Result<Box<dyn Environment>, EnvError> {
 const ENTRIES: &[Entry] = &[
     Entry {
         name: "hallway",
+        gymnasium_id: "Hallway-v0",
         aliases: &["POMDP-hallway-episodic-v0"],
         description: "Littman's Hallway: noisy navigation to a goal cell",
         title: "Hallway",
@@ -71,6 +75,7 @@ const ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "heavenhell",
+        gymnasium_id: "HeavenHell-v0",
         aliases: &["POMDP-heavenhell_3-episodic-v0", "heavenhell_3"],
         description: "HeavenHell: ask the priest which side heaven is on, then walk there",
         title: "Heaven hell",
@@ -80,6 +85,7 @@ const ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "gv-memory-5x5",
+        gymnasium_id: "GridverseMemory5x5-v0",
         aliases: &["gv_memory.5x5.yaml"],
         description: "Gridverse Memory 5x5: see the beacon's colour, then take the exit of that colour",
         title: "Gridverse memory 5x5",
@@ -89,6 +95,7 @@ const ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "gv-memory-7x7",
+        gymnasium_id: "GridverseMemory7x7-v0",
         aliases: &["gv_memory.7x7.yaml"],
         description: "Gridverse Memory 7x7",
         title: "Gridverse memory 7x7",
@@ -98,6 +105,7 @@ const ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "gv-memory-9x9",
+        gymnasium_id: "GridverseMemory9x9-v0",
         aliases: &["gv_memory.9x9.yaml"],
         description: "Gridverse Memory 9x9",
         title: "Gridverse memory 9x9",
@@ -107,6 +115,7 @@ const ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "gv-memory-four-rooms-7x7",
+        gymnasium_id: "GridverseFourRooms7x7-v0",
         aliases: &["gv_memory_four_rooms.7x7.yaml"],
         description: "Gridverse Memory Four Rooms 7x7: random rooms, beacon and exits",
         title: "Gridverse four rooms 7x7",
@@ -116,6 +125,7 @@ const ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "car-flag",
+        gymnasium_id: "CarFlag-v0",
         aliases: &["DiscreteCarFlag-v0"],
         description: "Car Flag: drive to the priest zone to learn which end is heaven",
         title: "Car flag",
@@ -125,6 +135,7 @@ const ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "memory-cards",
+        gymnasium_id: "MemoryCards-v0",
         aliases: &["Memory-5-v0", "memory-cards-5"],
         description: "Memory Cards, 5 pairs: find each card's partner, one card shown at a time",
         title: "Memory cards",
@@ -134,6 +145,7 @@ const ENTRIES: &[Entry] = &[
     },
     Entry {
         name: "cue-corridor",
+        gymnasium_id: "CueCorridor-v0",
         aliases: &["cue-corridor-3"],
         description: "Tiny memory probe: recall a cue after 3 blank steps (chance level 0.5)",
         title: "Cue corridor",
@@ -235,6 +247,7 @@ pub fn list_envs() -> Vec<EnvInfo> {
         .iter()
         .map(|e| EnvInfo {
             name: e.name,
+            gymnasium_id: e.gymnasium_id,
             aliases: e.aliases,
             description: e.description,
             title: e.title,
@@ -290,6 +303,19 @@ mod tests {
         assert_eq!(paper_d_model("cue-corridor"), None);
         assert_eq!(title("gv_memory.7x7.yaml"), "Gridverse memory 7x7");
         assert_eq!(title("pomdp:x.pomdp"), "pomdp:x.pomdp");
+    }
+
+    #[test]
+    fn gymnasium_ids_are_unique_and_valid() {
+        let envs = list_envs();
+        let ids: std::collections::BTreeSet<_> = envs.iter().map(|e| e.gymnasium_id).collect();
+        assert_eq!(ids.len(), envs.len());
+        for id in ids {
+            // Gymnasium's rule for a versioned name: word characters, `.`, `-`, then `-vN`.
+            let (name, version) = id.rsplit_once("-v").unwrap();
+            assert!(version.parse::<u32>().is_ok(), "{id}");
+            assert!(name.chars().all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c)), "{id}");
+        }
     }
 
     #[test]

@@ -29,6 +29,11 @@ impl<E: Environment> TimeLimit<E> {
         &self.inner
     }
 
+    /// The wrapped environment, mutably (to put it in a recorded state).
+    pub fn inner_mut(&mut self) -> &mut E {
+        &mut self.inner
+    }
+
     /// Steps taken in the current episode.
     pub fn elapsed(&self) -> u32 {
         self.elapsed
@@ -75,6 +80,10 @@ impl<E: Environment> Environment for TimeLimit<E> {
 
     fn render(&self) -> String {
         self.inner.render()
+    }
+
+    fn render_rgb(&self) -> Option<(u32, u32, Vec<u8>)> {
+        self.inner.render_rgb()
     }
 }
 

@@ -6,6 +6,7 @@ use burn::nn::Linear;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use dtqn_model::embedding::ObservationEmbedding;
+use dtqn_model::update::{RankJob, for_rank};
 
 /// A parameter's values on the host, with the id of the burn parameter they came from.
 pub struct HostParam {
@@ -160,15 +161,25 @@ impl GradList {
 
     /// The gradients as burn tensors on `device`.
     pub fn into_params(self, device: &Device) -> GradientsParams {
-        let mut out = GradientsParams::new();
-        for (id, shape, g) in self.0 {
-            match shape[..] {
-                [a] => out.register::<1>(id, Tensor::from_data(TensorData::new(g, [a]), device)),
-                [a, b] => {
-                    out.register::<2>(id, Tensor::from_data(TensorData::new(g, [a, b]), device))
-                }
-                _ => panic!("parameters of rank {} are not supported", shape.len()),
+        /// Registers one gradient as a tensor of its shape's rank.
+        struct Register<'a> {
+            out: &'a mut GradientsParams,
+            id: ParamId,
+            shape: Vec<usize>,
+            values: Vec<f32>,
+            device: &'a Device,
+        }
+        impl RankJob for Register<'_> {
+            type Output = ();
+            fn run<const D: usize>(self) {
+                let data = TensorData::new(self.values, self.shape);
+                self.out.register::<D>(self.id, Tensor::from_data(data, self.device));
             }
+        }
+        let mut out = GradientsParams::new();
+        for (id, shape, values) in self.0 {
+            let rank = shape.len();
+            for_rank(rank, Register { out: &mut out, id, shape, values, device });
         }
         out
     }

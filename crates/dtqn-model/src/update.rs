@@ -191,15 +191,41 @@ impl ParamList {
     }
 }
 
+/// Work on a tensor whose rank is known only at run time (gradients are stored by parameter
+/// id; [`ParamList`] gives each one's rank): [`for_rank`] runs `run::<D>` with `D` = the rank.
+/// The one place that turns a run-time rank into a compile-time one.
+pub trait RankJob {
+    /// What the job returns.
+    type Output;
+    /// The job for rank `D`.
+    fn run<const D: usize>(self) -> Self::Output;
+}
+
+/// Runs `job` at rank `rank` (1 to 4, the ranks parameters have here).
+///
+/// # Panics
+/// On any other rank.
+pub fn for_rank<J: RankJob>(rank: usize, job: J) -> J::Output {
+    match rank {
+        1 => job.run::<1>(),
+        2 => job.run::<2>(),
+        3 => job.run::<3>(),
+        4 => job.run::<4>(),
+        r => panic!("parameters of rank {r} are not supported"),
+    }
+}
+
 /// The gradient of parameter `id` (of rank `rank`) in `grads` as host values, if it has one.
 pub fn gradient_values(grads: &GradientsParams, id: ParamId, rank: usize) -> Option<Vec<f32>> {
-    let data = match rank {
-        1 => grads.get::<1>(id)?.into_data(),
-        2 => grads.get::<2>(id)?.into_data(),
-        3 => grads.get::<3>(id)?.into_data(),
-        _ => grads.get::<4>(id)?.into_data(),
-    };
-    Some(data.try_to_vec::<f32>().expect("f32 gradient"))
+    struct Values<'a>(&'a GradientsParams, ParamId);
+    impl RankJob for Values<'_> {
+        type Output = Option<Vec<f32>>;
+        fn run<const D: usize>(self) -> Self::Output {
+            let data = self.0.get::<D>(self.1)?.into_data();
+            Some(data.try_to_vec::<f32>().expect("f32 gradient"))
+        }
+    }
+    for_rank(rank, Values(grads, id))
 }
 
 impl ModuleVisitor for ParamList {
@@ -216,74 +242,33 @@ pub fn clip_global_norm<M: Module>(
     module: &M,
     max_norm: Option<f32>,
 ) -> f64 {
-    let list = ParamList::of(module);
-    let mut sq: Option<Tensor<1>> = None;
-    macro_rules! each_rank {
-        ($id:expr, $rank:expr, |$g:ident| $body:expr) => {
-            match $rank {
-                1 => {
-                    if let Some($g) = grads.get::<1>($id) {
-                        $body
-                    }
-                }
-                2 => {
-                    if let Some($g) = grads.get::<2>($id) {
-                        $body
-                    }
-                }
-                3 => {
-                    if let Some($g) = grads.get::<3>($id) {
-                        $body
-                    }
-                }
-                4 => {
-                    if let Some($g) = grads.get::<4>($id) {
-                        $body
-                    }
-                }
-                r => panic!("parameters of rank {r} are not supported"),
+    /// The sum of squares of one gradient.
+    struct SquaredSum<'a>(&'a GradientsParams, ParamId);
+    impl RankJob for SquaredSum<'_> {
+        type Output = Option<Tensor<1>>;
+        fn run<const D: usize>(self) -> Self::Output {
+            Some(self.0.get::<D>(self.1)?.square().sum())
+        }
+    }
+    /// Multiplies one gradient by a coefficient.
+    struct Scale<'a>(&'a mut GradientsParams, ParamId, f32);
+    impl RankJob for Scale<'_> {
+        type Output = ();
+        fn run<const D: usize>(self) {
+            if let Some(g) = self.0.remove::<D>(self.1) {
+                self.0.register(self.1, g.mul_scalar(self.2));
             }
-        };
+        }
     }
-    for &(id, rank) in &list.0 {
-        each_rank!(id, rank, |g| {
-            let s = g.square().sum();
-            sq = Some(match sq.take() {
-                Some(acc) => acc + s,
-                None => s,
-            });
-        });
-    }
-    let Some(sq) = sq else { return 0.0 };
+    let list = ParamList::of(module);
+    let sums = list.0.iter().filter_map(|&(id, rank)| for_rank(rank, SquaredSum(grads, id)));
+    let Some(sq) = sums.reduce(|acc, s| acc + s) else { return 0.0 };
     let norm = f64::from(sq.into_scalar::<f32>()).sqrt();
     if let Some(max_norm) = max_norm {
         let coef = f64::from(max_norm) / (norm + 1e-6);
         if coef < 1.0 {
-            let coef = coef as f32;
             for &(id, rank) in &list.0 {
-                match rank {
-                    1 => {
-                        if let Some(g) = grads.remove::<1>(id) {
-                            grads.register(id, g.mul_scalar(coef))
-                        }
-                    }
-                    2 => {
-                        if let Some(g) = grads.remove::<2>(id) {
-                            grads.register(id, g.mul_scalar(coef))
-                        }
-                    }
-                    3 => {
-                        if let Some(g) = grads.remove::<3>(id) {
-                            grads.register(id, g.mul_scalar(coef))
-                        }
-                    }
-                    4 => {
-                        if let Some(g) = grads.remove::<4>(id) {
-                            grads.register(id, g.mul_scalar(coef))
-                        }
-                    }
-                    _ => {}
-                }
+                for_rank(rank, Scale(grads, id, coef as f32));
             }
         }
     }

@@ -432,19 +432,24 @@ fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
 }
 
 fn cmd_envs() {
-    println!("{:<16} {:<22} {:>7} {:>10}  aliases", "name", "observation", "actions", "time limit");
+    println!(
+        "{:<24} {:<22} {:>7} {:>10}  {:<29} aliases",
+        "name", "observation", "actions", "time limit", "Python (gymnasium.make)"
+    );
     for e in list_envs() {
         let limit = e.spec.max_episode_steps.map_or("none".to_string(), |l| l.to_string());
         println!(
-            "{:<16} {:<22} {:>7} {:>10}  {}",
+            "{:<24} {:<22} {:>7} {:>10}  {:<29} {}",
             e.name,
             e.spec.observation.describe(),
             e.spec.n_actions,
             limit,
+            format!("dtqn/{}", e.gymnasium_id),
             e.aliases.join(", ")
         );
     }
-    println!("(also memory-cards-N for N pairs, cue-corridor-N for N blank steps)");
+    println!("(also memory-cards-N for N pairs, cue-corridor-N for N blank steps;");
+    println!(" in Python, `import dtqn_envs` registers the ids: see crates/dtqn-py)");
 }
 
 fn cmd_models() {

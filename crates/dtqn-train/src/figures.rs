@@ -29,7 +29,7 @@ fn thumbnail(obs: &[f64]) -> Vec<Vec<plotters::style::RGBColor>> {
     if obs.len() == 6 {
         return obs
             .chunks(3)
-            .map(|row| row.iter().map(|&v| crate::render::observation_cell_color(v)).collect())
+            .map(|row| row.iter().map(|&v| dtqn_envs::draw::observation_cell_color(v)).collect())
             .collect();
     }
     // Other domains: one grey cell per feature, darker for larger values.

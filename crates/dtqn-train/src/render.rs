@@ -1,21 +1,13 @@
 //! `dtqn render`: play an episode in the terminal, and draw Gridverse states as PNG images.
 
 use anyhow::{Context, bail};
-use dtqn_envs::gridverse::{Gridverse, cell};
+use dtqn_envs::draw::{PX, draw_observation, draw_state, state_size};
+use dtqn_envs::gridverse::Gridverse;
 use dtqn_envs::{EnvConfig, Environment, make_env, registry::gridverse_by_name};
 use plotters::prelude::*;
 use rand::{Rng, SeedableRng};
 use std::io::BufRead;
 use std::path::Path;
-
-/// Colours of gym-gridverse's colour indices (none, red, green, blue, yellow).
-const PALETTE: [RGBColor; 5] = [
-    RGBColor(200, 200, 200),
-    RGBColor(220, 50, 47),
-    RGBColor(60, 170, 60),
-    RGBColor(38, 110, 210),
-    RGBColor(230, 190, 30),
-];
 
 /// Plays one episode of `env_name`: random actions from `seed`, or actions typed on stdin.
 pub fn play(env_name: &str, seed: u64, typed: bool, max_steps: u64) -> anyhow::Result<()> {
@@ -86,52 +78,11 @@ pub fn gridverse_png(env_name: &str, seed: u64, path: &Path) -> anyhow::Result<(
         bail!("--png draws Gridverse states only; `{env_name}` is not a Gridverse task");
     };
     env.reset(Some(seed));
-    let g = env.grid();
-    let (w, h) = ((g.width * PX) as u32, (g.height * PX) as u32);
-    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    let root = BitMapBackend::new(path, state_size(&env)).into_drawing_area();
     draw_state(&env, &root)
+        .map_err(anyhow::Error::from)
         .and_then(|()| root.present().map_err(|e| anyhow::anyhow!("{e}")))
         .with_context(|| format!("writing {}", path.display()))
-}
-
-const PX: i32 = 48;
-
-/// The colour of one cell of a Gridverse observation (the value is cell type + colour index).
-pub fn observation_cell_color(v: f64) -> RGBColor {
-    let v = v as i64;
-    match v {
-        ..=1 => RGBColor(40, 40, 40), // hidden
-        2 => RGBColor(245, 245, 245), // floor
-        3 => RGBColor(90, 90, 90),    // wall
-        4..=8 => PALETTE[(v - 4) as usize],
-        _ => PALETTE[((v - 10).clamp(0, 4)) as usize],
-    }
-}
-
-/// Draws `obs` (6 values: the row in front, then the agent's row, each left to right) as a
-/// 2 × 3 grid filling `area`.
-pub fn draw_observation<DB: DrawingBackend>(
-    obs: &[f64],
-    area: &DrawingArea<DB, plotters::coord::Shift>,
-) -> anyhow::Result<()> {
-    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e:?}");
-    let (w, h) = area.dim_in_pixel();
-    let cell = ((w as i32) / 3).min((h as i32) / 2);
-    let x0 = (w as i32 - 3 * cell) / 2;
-    for (i, &v) in obs.iter().enumerate().take(6) {
-        let (r, c) = ((i / 3) as i32, (i % 3) as i32);
-        let rect = [(x0 + c * cell, r * cell), (x0 + (c + 1) * cell, (r + 1) * cell)];
-        area.draw(&Rectangle::new(rect, observation_cell_color(v).filled())).map_err(err)?;
-        area.draw(&Rectangle::new(rect, RGBColor(120, 120, 120))).map_err(err)?;
-    }
-    // The agent sits in the middle of the bottom row, facing up.
-    let (cx, cy, r) = (x0 + cell + cell / 2, cell + cell / 2, cell / 3);
-    area.draw(&Polygon::new(
-        vec![(cx, cy - r), (cx - r, cy + r), (cx + r, cy + r)],
-        RGBColor(110, 40, 160).filled(),
-    ))
-    .map_err(err)?;
-    Ok(())
 }
 
 /// The paper's Figure 3: Gridverse memory 7x7 and memory four rooms 7x7 after `reset(seed)`,
@@ -168,71 +119,6 @@ pub fn figure3(seed: u64, stem: &Path) -> anyhow::Result<()> {
     let svg = stem.with_extension("svg");
     compose(&envs, &SVGBackend::new(&svg, size).into_drawing_area())
         .with_context(|| format!("writing {}", svg.display()))
-}
-
-fn draw_state<DB: DrawingBackend>(
-    env: &Gridverse,
-    root: &DrawingArea<DB, plotters::coord::Shift>,
-) -> anyhow::Result<()> {
-    let g = env.grid();
-    let px = PX;
-    let rect = |y: i32, x: i32, inset: i32| {
-        [(x * px + inset, y * px + inset), ((x + 1) * px - inset, (y + 1) * px - inset)]
-    };
-    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e:?}");
-    root.fill(&WHITE).map_err(err)?;
-    for y in 0..g.height {
-        for x in 0..g.width {
-            let (t, c) = g.get(y, x);
-            let fill = match t {
-                cell::WALL => RGBColor(60, 60, 60),
-                _ => RGBColor(245, 245, 245),
-            };
-            root.draw(&Rectangle::new(rect(y, x, 0), fill.filled())).map_err(err)?;
-            root.draw(&Rectangle::new(rect(y, x, 0), RGBColor(120, 120, 120))).map_err(err)?;
-            match t {
-                cell::EXIT => root
-                    .draw(&Rectangle::new(rect(y, x, 4), PALETTE[c as usize].filled()))
-                    .map_err(err)?,
-                cell::BEACON => root
-                    .draw(&Circle::new(
-                        (x * px + px / 2, y * px + px / 2),
-                        px / 3,
-                        PALETTE[c as usize].filled(),
-                    ))
-                    .map_err(err)?,
-                _ => {}
-            }
-        }
-    }
-    let a = env.agent();
-    let (cx, cy) = (a.x * px + px / 2, a.y * px + px / 2);
-    let r = px / 3;
-    let tri = match a.orientation {
-        0 => [(cx, cy - r), (cx - r, cy + r), (cx + r, cy + r)],
-        1 => [(cx, cy + r), (cx - r, cy - r), (cx + r, cy - r)],
-        2 => [(cx - r, cy), (cx + r, cy - r), (cx + r, cy + r)],
-        _ => [(cx + r, cy), (cx - r, cy - r), (cx - r, cy + r)],
-    };
-    root.draw(&Polygon::new(tri.to_vec(), RGBColor(110, 40, 160).filled())).map_err(err)?;
-    // The observed 2 × 3 window: the agent's row and the row in front, one cell to each side.
-    let ((fy, fx), (ry, rx)) = a.axes();
-    let cells: Vec<(i32, i32)> = [(1, -1), (1, 0), (1, 1), (0, -1), (0, 0), (0, 1)]
-        .iter()
-        .map(|&(f, s)| (a.y + f * fy + s * ry, a.x + f * fx + s * rx))
-        .collect();
-    let (y0, y1) =
-        (cells.iter().map(|c| c.0).min().unwrap(), cells.iter().map(|c| c.0).max().unwrap());
-    let (x0, x1) =
-        (cells.iter().map(|c| c.1).min().unwrap(), cells.iter().map(|c| c.1).max().unwrap());
-    for inset in 0..3 {
-        root.draw(&Rectangle::new(
-            [(x0 * px + inset, y0 * px + inset), ((x1 + 1) * px - inset, (y1 + 1) * px - inset)],
-            RGBColor(240, 120, 0),
-        ))
-        .map_err(err)?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]

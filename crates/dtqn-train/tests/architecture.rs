@@ -25,8 +25,9 @@ fn manifest(krate: &str) -> toml::Table {
 
 /// The workspace crates, and for each the workspace crates it may depend on and whether it may
 /// use burn (the table of docs/ARCHITECTURE.md).
-const LAYERS: [(&str, &[&str], bool); 7] = [
+const LAYERS: [(&str, &[&str], bool); 8] = [
     ("dtqn-envs", &[], false),
+    ("dtqn-py", &["dtqn-envs"], false),
     ("dtqn-replay", &[], false),
     ("dtqn-analysis", &[], false),
     ("dtqn-model", &[], true),

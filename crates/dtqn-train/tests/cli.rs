@@ -82,6 +82,7 @@ fn envs_lists_every_domain() {
         "cue-corridor",
         "Memory-5-v0",
         "MultiDiscrete([7; 10])",
+        "dtqn/HeavenHell-v0",
     ] {
         assert!(out.contains(name), "{out}");
     }
