@@ -5,10 +5,10 @@ use crate::cue_corridor::CueCorridor;
 use crate::env::{EnvError, EnvSpec, Environment};
 use crate::gridverse::Gridverse;
 use crate::memory_cards::MemoryCards;
-use crate::pomdp::{HALLWAY, HEAVENHELL_3, PomdpEnv, parse_pomdp};
+use crate::pomdp::{HALLWAY, HEAVENHELL_3, PomdpEnv, PomdpModel, parse_pomdp};
 use crate::time_limit::TimeLimit;
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 /// What to build: a registry name (or a reference alias) and an optional time-limit override.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -58,9 +58,25 @@ struct Entry {
     build: fn() -> Result<Box<dyn Environment>, EnvError>,
 }
 
-fn pomdp(name: &str, text: &str) -> Result<Box<dyn Environment>, EnvError> {
-    Ok(Box::new(PomdpEnv::new(name, Arc::new(parse_pomdp(text)?))))
+/// An environment over one of the embedded `.pomdp` models, parsed once per process and shared
+/// by every environment built from it (Hallway's reward table alone is 3 MB: a vector of 1,024
+/// Hallways must not hold 1,024 copies).
+fn pomdp(
+    name: &str,
+    text: &'static str,
+    parsed: &'static OnceLock<Arc<PomdpModel>>,
+) -> Result<Box<dyn Environment>, EnvError> {
+    Ok(Box::new(PomdpEnv::new(name, shared_model(text, parsed))))
 }
+
+/// The parsed form of an embedded model text, parsed on first use.
+fn shared_model(text: &'static str, parsed: &'static OnceLock<Arc<PomdpModel>>) -> Arc<PomdpModel> {
+    // The embedded files parse (`pomdp::tests::embedded_models_parse`).
+    parsed.get_or_init(|| Arc::new(parse_pomdp(text).expect("embedded model parses"))).clone()
+}
+
+static HALLWAY_MODEL: OnceLock<Arc<PomdpModel>> = OnceLock::new();
+static HEAVENHELL_MODEL: OnceLock<Arc<PomdpModel>> = OnceLock::new();
 
 const ENTRIES: &[Entry] = &[
     Entry {
@@ -71,7 +87,7 @@ const ENTRIES: &[Entry] = &[
         title: "Hallway",
         paper_d_model: Some(64),
         default_time_limit: None,
-        build: || pomdp("hallway", HALLWAY),
+        build: || pomdp("hallway", HALLWAY, &HALLWAY_MODEL),
     },
     Entry {
         name: "heavenhell",
@@ -81,7 +97,7 @@ const ENTRIES: &[Entry] = &[
         title: "Heaven hell",
         paper_d_model: Some(64),
         default_time_limit: None,
-        build: || pomdp("heavenhell", HEAVENHELL_3),
+        build: || pomdp("heavenhell", HEAVENHELL_3, &HEAVENHELL_MODEL),
     },
     Entry {
         name: "gv-memory-5x5",
@@ -316,6 +332,14 @@ mod tests {
             assert!(version.parse::<u32>().is_ok(), "{id}");
             assert!(name.chars().all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c)), "{id}");
         }
+    }
+
+    #[test]
+    fn environments_of_an_embedded_model_share_one_parsed_copy() {
+        let a = shared_model(HALLWAY, &HALLWAY_MODEL);
+        assert!(Arc::ptr_eq(&a, &shared_model(HALLWAY, &HALLWAY_MODEL)));
+        assert!(!Arc::ptr_eq(&a, &shared_model(HEAVENHELL_3, &HEAVENHELL_MODEL)));
+        assert_eq!(a.n_states(), 60);
     }
 
     #[test]
