@@ -55,14 +55,7 @@ impl QNetworkConfig for AttnConfig {
         let rng = &mut param_rng(seed);
         let d = self.d_model;
         Attn {
-            embedding: ObservationEmbedding::new(
-                &spec.obs_kind,
-                spec.obs_dim,
-                self.obs_embed_per_dim,
-                d,
-                rng,
-                device,
-            ),
+            embedding: ObservationEmbedding::new(spec, self.obs_embed_per_dim, d, rng, device),
             position: PositionEncoding::new(self.position, spec.context_len, d, device),
             attention: CausalSelfAttention::new(d, self.n_heads, rng, device),
             ffn1: init::linear(rng, d, 4 * d, true, device),

@@ -42,14 +42,7 @@ impl QNetworkConfig for DqnConfig {
         let rng = &mut param_rng(seed);
         let d = self.d_model;
         Dqn {
-            embedding: ObservationEmbedding::new(
-                &spec.obs_kind,
-                spec.obs_dim,
-                self.obs_embed_per_dim,
-                d,
-                rng,
-                device,
-            ),
+            embedding: ObservationEmbedding::new(spec, self.obs_embed_per_dim, d, rng, device),
             head: QHead::new(rng, d, d, spec.n_actions, device),
             context_len: spec.context_len,
             n_actions: spec.n_actions,

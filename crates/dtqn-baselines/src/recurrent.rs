@@ -162,8 +162,7 @@ fn build(
     device: &Device,
 ) -> RecurrentQNet {
     let rng = &mut param_rng(seed);
-    let embedding =
-        ObservationEmbedding::new(&spec.obs_kind, spec.obs_dim, per_dim, d, rng, device);
+    let embedding = ObservationEmbedding::new(spec, per_dim, d, rng, device);
     let action_embedding =
         parts.action_embed.then(|| init::embedding(rng, spec.n_actions, ACTION_EMBED, device));
     let attention = parts.attention.map(|form| SoftAttention::new(rng, d, form, device));

@@ -3,15 +3,13 @@
 //! product per step, the gate nonlinearities and the cell update fused per row, and the
 //! backward pass through time written out.
 
+use crate::HostNet;
 use crate::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostParam};
 use crate::kernels::{Buf, MatRef, add_bias, col_sums, lstm_cell, lstm_cell_backward, matmul};
-use crate::{FusedGradients, FusedUpdate, HostBatch, HostNet, fused_td_gradients};
-use burn::tensor::Device;
 use dtqn_baselines::RecurrentQNet;
-use dtqn_model::update::UpdateConfig;
 
 /// A DRQN on the host.
-struct HostDrqn {
+pub(crate) struct HostDrqn {
     embedding: HostEmbedding,
     w_ih: HostParam,
     w_hh: HostParam,
@@ -23,7 +21,7 @@ struct HostDrqn {
     fill_padding: bool,
 }
 
-struct Cache {
+pub(crate) struct Cache {
     embedding: EmbeddingCache,
     /// LSTM inputs `[n, d_in]`.
     x: Buf,
@@ -39,7 +37,7 @@ struct Cache {
 impl HostDrqn {
     /// Why the fused passes cannot run `net` (ADRQN's previous-action embedding, DARQN's soft
     /// attention), if they cannot.
-    fn unsupported(net: &RecurrentQNet) -> Result<(), &'static str> {
+    pub(crate) fn unsupported(net: &RecurrentQNet) -> Result<(), &'static str> {
         if net.action_embedding.is_some() {
             return Err("ADRQN has no fused update");
         }
@@ -50,7 +48,7 @@ impl HostDrqn {
     }
 
     /// The host copy of `net`, or why the fused passes cannot run it.
-    fn new(net: &RecurrentQNet) -> Result<Self, &'static str> {
+    pub(crate) fn new(net: &RecurrentQNet) -> Result<Self, &'static str> {
         Self::unsupported(net)?;
         Ok(Self {
             embedding: HostEmbedding::new(&net.embedding),
@@ -210,22 +208,5 @@ impl HostNet for HostDrqn {
 
     fn n_actions(&self) -> usize {
         self.head.out.d_out
-    }
-}
-
-impl FusedUpdate for RecurrentQNet {
-    fn fused_support(&self) -> Result<(), &'static str> {
-        HostDrqn::unsupported(self)
-    }
-
-    fn fused_td_gradients(
-        &self,
-        target: &Self,
-        batch: &HostBatch<'_>,
-        config: &UpdateConfig,
-        device: &Device,
-    ) -> Result<FusedGradients, &'static str> {
-        let (p, t) = (HostDrqn::new(self)?, HostDrqn::new(target)?);
-        Ok(fused_td_gradients(p, t, batch, config, device))
     }
 }

@@ -1,18 +1,16 @@
 //! DTQN's forward and backward passes written out by hand on host buffers.
 
+use crate::HostNet;
 use crate::attn16;
 use crate::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostLinear, HostParam};
 use crate::kernels::{
     Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
     relu_mask, relu_masked, relu_masked_bias,
 };
-use crate::{FusedGradients, FusedUpdate, HostBatch, HostNet, fused_td_gradients};
 use burn::nn::LayerNorm;
-use burn::tensor::Device;
 use dtqn_model::Dtqn;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
-use dtqn_model::update::UpdateConfig;
 
 /// burn's default LayerNorm ε, which every DTQN LayerNorm uses.
 const LN_EPS: f32 = 1e-5;
@@ -117,7 +115,7 @@ pub(crate) struct Cache {
 
 impl HostDtqn {
     /// What in `net` the fused passes do not implement, if anything.
-    fn unsupported(net: &Dtqn) -> Result<(), &'static str> {
+    pub(crate) fn unsupported(net: &Dtqn) -> Result<(), &'static str> {
         if net.dropout.prob != 0.0 || net.layers.iter().any(|l| l.dropout.prob != 0.0) {
             return Err("DTQN with dropout has no fused update");
         }
@@ -405,22 +403,5 @@ impl HostNet for HostDtqn {
 
     fn n_actions(&self) -> usize {
         self.n_actions
-    }
-}
-
-impl FusedUpdate for Dtqn {
-    fn fused_support(&self) -> Result<(), &'static str> {
-        HostDtqn::unsupported(self)
-    }
-
-    fn fused_td_gradients(
-        &self,
-        target: &Self,
-        batch: &HostBatch<'_>,
-        config: &UpdateConfig,
-        device: &Device,
-    ) -> Result<FusedGradients, &'static str> {
-        let (p, t) = (HostDtqn::new(self)?, HostDtqn::new(target)?);
-        Ok(fused_td_gradients(p, t, batch, config, device))
     }
 }

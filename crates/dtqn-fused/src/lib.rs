@@ -110,6 +110,31 @@ macro_rules! no_fused_update {
     };
 }
 
+/// For networks with a fused form: `$host` is its host copy, whose `unsupported` says why a
+/// variant has none and whose `new` copies the parameters; [`fused_td_gradients`] runs it.
+macro_rules! fused_update {
+    ($net:ty, $host:ty) => {
+        impl FusedUpdate for $net {
+            fn fused_support(&self) -> Result<(), &'static str> {
+                <$host>::unsupported(self)
+            }
+
+            fn fused_td_gradients(
+                &self,
+                target: &Self,
+                batch: &HostBatch<'_>,
+                config: &UpdateConfig,
+                device: &Device,
+            ) -> Result<FusedGradients, &'static str> {
+                let (p, t) = (<$host>::new(self)?, <$host>::new(target)?);
+                Ok(fused_td_gradients(p, t, batch, config, device))
+            }
+        }
+    };
+}
+
+fused_update!(dtqn_model::Dtqn, dtqn::HostDtqn);
+fused_update!(dtqn_baselines::RecurrentQNet, drqn::HostDrqn);
 no_fused_update!(Dqn, "DQN has no fused update");
 no_fused_update!(Attn, "ATTN has no fused update");
 

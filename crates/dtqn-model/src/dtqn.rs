@@ -134,14 +134,7 @@ impl QNetworkConfig for DtqnConfig {
     fn init(&self, spec: &InputSpec, seed: u64, device: &Device) -> Dtqn {
         let d = self.d_model;
         let rng = &mut param_rng(seed);
-        let embedding = ObservationEmbedding::new(
-            &spec.obs_kind,
-            spec.obs_dim,
-            self.obs_embed_per_dim,
-            d,
-            rng,
-            device,
-        );
+        let embedding = ObservationEmbedding::new(spec, self.obs_embed_per_dim, d, rng, device);
         let position = PositionEncoding::new(self.position, spec.context_len, d, device);
         let layers = (0..self.n_layers)
             .map(|_| {

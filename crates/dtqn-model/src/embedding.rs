@@ -1,7 +1,7 @@
 //! Observation embeddings (REFERENCE-BEHAVIOUR §2.1).
 
 use crate::init::{self, ParamRng};
-use crate::qnetwork::ObsKind;
+use crate::qnetwork::{InputSpec, ObsKind};
 use crate::torch::{StateDict, TorchError};
 use burn::module::Module;
 use burn::nn::{Embedding, Linear};
@@ -30,16 +30,17 @@ pub struct DiscreteEmbedding {
 }
 
 impl ObservationEmbedding {
-    /// Builds the embedding; `per_feature` is the reference's `--obsembed` (8).
+    /// Builds the embedding of `spec`'s observations; `per_feature` is the reference's
+    /// `--obsembed` (8).
     pub fn new(
-        kind: &ObsKind,
-        obs_dim: usize,
+        spec: &InputSpec,
         per_feature: usize,
         d_model: usize,
         rng: &mut ParamRng,
         device: &Device,
     ) -> Self {
-        match kind {
+        let obs_dim = spec.obs_dim;
+        match &spec.obs_kind {
             ObsKind::Discrete { vocab_size } => {
                 let table = init::embedding(rng, *vocab_size, per_feature, device);
                 let proj = init::linear(rng, obs_dim * per_feature, d_model, true, device);
