@@ -5,6 +5,7 @@ use dtqn_envs::{EnvError, ObservationSpec};
 use numpy::{Element, PyArray1, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 /// How observations of a space reach Python (the dtype of its Gymnasium space).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -96,4 +97,29 @@ pub fn seed(value: Option<i128>) -> PyResult<Option<u64>> {
             })
         })
         .transpose()
+}
+
+/// The observation space as a dict for the Python side: `{"kind": "discrete", "n"}`,
+/// `{"kind": "multi_discrete", "nvec"}` or `{"kind": "box", "dim", "low", "high"}`.
+pub fn space<'py>(py: Python<'py>, spec: &ObservationSpec) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    match spec {
+        ObservationSpec::Discrete { n } => {
+            d.set_item("kind", "discrete")?;
+            d.set_item("n", n)?;
+        }
+        ObservationSpec::MultiDiscrete { nvec } => {
+            d.set_item("kind", "multi_discrete")?;
+            d.set_item("nvec", nvec.clone())?;
+        }
+        ObservationSpec::Continuous { dim, low, high, .. } => {
+            d.set_item("kind", "box")?;
+            d.set_item("dim", dim)?;
+            let or_inf =
+                |v: &Vec<f64>, inf: f64| if v.is_empty() { vec![inf; *dim] } else { v.clone() };
+            d.set_item("low", or_inf(low, f64::NEG_INFINITY))?;
+            d.set_item("high", or_inf(high, f64::INFINITY))?;
+        }
+    }
+    Ok(d)
 }

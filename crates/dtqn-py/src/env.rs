@@ -3,7 +3,7 @@
 
 use crate::convert::{self, ObsKind};
 use dtqn_envs::conformance::RecordedEnv;
-use dtqn_envs::{EnvConfig, Environment, ObservationSpec, TimeLimit, make_env};
+use dtqn_envs::{EnvConfig, Environment, TimeLimit, make_env};
 use numpy::{IntoPyArray, PyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -73,29 +73,6 @@ impl Env {
     }
 }
 
-fn observation_space<'py>(py: Python<'py>, spec: &ObservationSpec) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    match spec {
-        ObservationSpec::Discrete { n } => {
-            d.set_item("kind", "discrete")?;
-            d.set_item("n", n)?;
-        }
-        ObservationSpec::MultiDiscrete { nvec } => {
-            d.set_item("kind", "multi_discrete")?;
-            d.set_item("nvec", nvec.clone())?;
-        }
-        ObservationSpec::Continuous { dim, low, high, .. } => {
-            d.set_item("kind", "box")?;
-            d.set_item("dim", dim)?;
-            let or_inf =
-                |v: &Vec<f64>, inf: f64| if v.is_empty() { vec![inf; *dim] } else { v.clone() };
-            d.set_item("low", or_inf(low, f64::NEG_INFINITY))?;
-            d.set_item("high", or_inf(high, f64::INFINITY))?;
-        }
-    }
-    Ok(d)
-}
-
 #[pymethods]
 impl Env {
     #[new]
@@ -145,7 +122,7 @@ impl Env {
     /// The observation space: `{"kind": "discrete", "n"}`, `{"kind": "multi_discrete",
     /// "nvec"}` or `{"kind": "box", "dim", "low", "high"}`.
     fn observation_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        observation_space(py, &self.shared().env().spec().observation)
+        convert::space(py, &self.shared().env().spec().observation)
     }
 
     /// Starts an episode (`seed` reseeds the environment's generator; `None` continues it) and

@@ -5,11 +5,11 @@
 //! wraps it.
 
 use crate::convert::{self, ObsKind};
-use dtqn_envs::{EnvConfig, Environment, make_env};
+use dtqn_envs::{EnvConfig, EnvSpec, Environment, make_env};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyTuple;
+use pyo3::types::{PyDict, PyTuple};
 use std::sync::Mutex;
 
 /// N environments of one domain.
@@ -23,6 +23,8 @@ pub struct VectorEnv {
     ended: Vec<bool>,
     /// Whether `reset` has been called.
     started: bool,
+    /// The sub-environments' spec (they are all built from one config).
+    spec: EnvSpec,
     kind: ObsKind,
     dim: usize,
     n_actions: usize,
@@ -115,9 +117,27 @@ impl VectorEnv {
             n_actions: spec.n_actions,
             ended: vec![false; num_envs],
             started: false,
+            spec: spec.clone(),
             num_envs,
             envs: Mutex::new(envs),
         })
+    }
+
+    /// Number of discrete actions of each sub-environment.
+    #[getter]
+    fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+
+    /// The time limit of each sub-environment (`None`: none).
+    #[getter]
+    fn max_episode_steps(&self) -> Option<u32> {
+        self.spec.max_episode_steps
+    }
+
+    /// The observation space of one sub-environment (as `Env.observation_space`).
+    fn observation_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        convert::space(py, &self.spec.observation)
     }
 
     /// Number of sub-environments.

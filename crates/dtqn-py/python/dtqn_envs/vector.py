@@ -47,10 +47,9 @@ class DtqnVectorEnv(VectorEnv):
         self._core = _core.VectorEnv(registry_name(name, path, pairs, delay), int(num_envs), time_limit)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
-        probe = _core.Env(registry_name(name, path, pairs, delay), time_limit)
-        self.max_episode_steps = probe.max_episode_steps
-        self.single_observation_space = observation_space(probe)
-        self.single_action_space = spaces.Discrete(probe.n_actions)
+        self.max_episode_steps = self._core.max_episode_steps
+        self.single_observation_space = observation_space(self._core)
+        self.single_action_space = spaces.Discrete(self._core.n_actions)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._seeded = False
