@@ -1,4 +1,6 @@
-//! DTQN's forward and backward passes written out by hand on host buffers.
+//! DTQN's forward and backward passes written out by hand on host buffers, and ATTN's: its
+//! block is DTQN's identity-map block without the two LayerNorms, followed by one linear layer
+//! instead of the final LayerNorm and the two-layer head (`crate::attn` makes the host copy).
 
 use crate::HostNet;
 use crate::attn16;
@@ -7,15 +9,16 @@ use crate::kernels::{
     Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
     relu_mask, relu_masked, relu_masked_bias,
 };
-use burn::nn::LayerNorm;
+use burn::nn::{LayerNorm, Linear};
 use dtqn_model::Dtqn;
+use dtqn_model::attention::CausalSelfAttention;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
 
 /// burn's default LayerNorm ε, which every DTQN LayerNorm uses.
 const LN_EPS: f32 = 1e-5;
 
-struct HostNorm {
+pub(crate) struct HostNorm {
     gamma: HostParam,
     beta: Option<HostParam>,
 }
@@ -62,27 +65,48 @@ impl HostNorm {
     }
 }
 
-struct HostLayer {
+pub(crate) struct HostLayer {
     in_proj: HostLinear,
     out_proj: HostLinear,
-    norm1: HostNorm,
-    norm2: HostNorm,
+    /// DTQN's LayerNorms (both, or neither in ATTN's block).
+    norms: Option<(HostNorm, HostNorm)>,
     ffn1: HostLinear,
     ffn2: HostLinear,
 }
 
-/// A DTQN's parameters copied to the host, in burn's layouts.
+impl HostLayer {
+    /// ATTN's block (no LayerNorms) from its attention and FFN layers.
+    pub(crate) fn bare(attention: &CausalSelfAttention, ffn1: &Linear, ffn2: &Linear) -> Self {
+        Self {
+            in_proj: HostLinear::new(&attention.in_proj),
+            out_proj: HostLinear::new(&attention.out_proj),
+            norms: None,
+            ffn1: HostLinear::new(ffn1),
+            ffn2: HostLinear::new(ffn2),
+        }
+    }
+}
+
+/// What turns the last block's output into Q-values.
+pub(crate) enum HostOutput {
+    /// DTQN: the final LayerNorm, then `Linear → ReLU → Linear`.
+    NormHead(Box<(HostNorm, HostHead)>),
+    /// ATTN: one linear layer.
+    Linear(HostLinear),
+}
+
+/// A DTQN's (or ATTN's) parameters copied to the host, in burn's layouts.
 pub(crate) struct HostDtqn {
-    embedding: HostEmbedding,
+    pub(crate) embedding: HostEmbedding,
     /// The position table and whether it is trained.
-    position: Option<(HostParam, bool)>,
-    layers: Vec<HostLayer>,
-    norm: HostNorm,
-    head: HostHead,
-    heads: usize,
-    order: LayerOrder,
-    d: usize,
-    n_actions: usize,
+    pub(crate) position: Option<(HostParam, bool)>,
+    pub(crate) layers: Vec<HostLayer>,
+    pub(crate) output: HostOutput,
+    pub(crate) heads: usize,
+    /// The blocks' order (ATTN's block: `IdentityMap` without LayerNorms).
+    pub(crate) order: LayerOrder,
+    pub(crate) d: usize,
+    pub(crate) n_actions: usize,
 }
 
 /// The activations one cached forward keeps for its backward.
@@ -91,7 +115,7 @@ struct LayerCache {
     x: Buf,
     /// The input of the q/k/v projection (LN1 output for the identity-map order, else `x`).
     n1: Option<Buf>,
-    ln1: NormCache,
+    ln1: Option<NormCache>,
     qkv: Buf,
     /// Attention probabilities, each `L × L` block transposed (`[B, heads, key, query]`), rows
     /// [`padded`]`(L)` apart.
@@ -100,7 +124,7 @@ struct LayerCache {
     ao: Buf,
     /// The FFN input (LN1 output for post-norm, LN2 output for identity-map).
     ffn_in: Buf,
-    ln2: NormCache,
+    ln2: Option<NormCache>,
     h1: Buf,
     f: Buf,
 }
@@ -108,9 +132,12 @@ struct LayerCache {
 pub(crate) struct Cache {
     embedding: EmbeddingCache,
     layers: Vec<LayerCache>,
-    ln_f: NormCache,
+    /// The final LayerNorm's cache (DTQN only).
+    ln_f: Option<NormCache>,
+    /// The input of the output layer(s).
     z: Buf,
-    g: Buf,
+    /// The head's hidden activations (DTQN only).
+    g: Option<Buf>,
 }
 
 impl HostDtqn {
@@ -144,8 +171,7 @@ impl HostDtqn {
             .map(|l| HostLayer {
                 in_proj: HostLinear::new(&l.attention.in_proj),
                 out_proj: HostLinear::new(&l.attention.out_proj),
-                norm1: HostNorm::new(&l.norm1),
-                norm2: HostNorm::new(&l.norm2),
+                norms: Some((HostNorm::new(&l.norm1), HostNorm::new(&l.norm2))),
                 ffn1: HostLinear::new(&l.ffn1),
                 ffn2: HostLinear::new(&l.ffn2),
             })
@@ -159,8 +185,10 @@ impl HostDtqn {
             d: net.head1.weight.dims()[0],
             n_actions: net.n_actions,
             layers,
-            norm: HostNorm::new(&net.norm),
-            head: HostHead::new(&net.head1, &net.head2),
+            output: HostOutput::NormHead(Box::new((
+                HostNorm::new(&net.norm),
+                HostHead::new(&net.head1, &net.head2),
+            ))),
         })
     }
 
@@ -184,8 +212,15 @@ impl HostDtqn {
             layers.push(c);
             x = y;
         }
-        let (z, ln_f) = self.norm.forward(&x, keep);
-        let (g, q) = self.head.forward(&z);
+        let (q, ln_f, z, g) = match &self.output {
+            HostOutput::NormHead(out) => {
+                let (norm, head) = &**out;
+                let (z, ln_f) = norm.forward(&x, keep);
+                let (g, q) = head.forward(&z);
+                (q, Some(ln_f), z, Some(g))
+            }
+            HostOutput::Linear(out) => (out.forward(&x), None, x, None),
+        };
         debug_assert_eq!(q.len(), n * self.n_actions);
         (q, Cache { embedding, layers, ln_f, z, g })
     }
@@ -200,29 +235,37 @@ impl HostDtqn {
     ) -> (Buf, LayerCache) {
         match self.order {
             LayerOrder::PostNorm => {
+                let (norm1, norm2) = w.norms.as_ref().expect("post-norm blocks have LayerNorms");
                 let qkv = w.in_proj.forward(&x);
                 let (p, ctx) = self.attention(&qkv, b, l);
                 // The output projection's and the FFN's biases are added inside the combine.
                 let ao = w.out_proj.forward_unbiased(&ctx);
                 let res = Residual { y: &ao, bias: w.out_proj.bias() };
-                let (x1, ln1) = w.norm1.forward_res(&x, Some(res), keep);
+                let (x1, ln1) = norm1.forward_res(&x, Some(res), keep);
                 let h1 = w.ffn1.forward_act(&x1, true);
                 let f = w.ffn2.forward_unbiased(&h1);
                 let res = Residual { y: &f, bias: w.ffn2.bias() };
-                let (x2, ln2) = w.norm2.forward_res(&x1, Some(res), keep);
+                let (x2, ln2) = norm2.forward_res(&x1, Some(res), keep);
+                let (ln1, ln2) = (Some(ln1), Some(ln2));
                 (x2, LayerCache { x, n1: None, ln1, qkv, p, ctx, ao, ffn_in: x1, ln2, h1, f })
             }
             LayerOrder::IdentityMap => {
-                let (n1, ln1) = w.norm1.forward(&x, keep);
-                let qkv = w.in_proj.forward(&n1);
+                // Without LayerNorms (ATTN) LN1 and LN2 are the identity.
+                let norm = |i: usize, x: &[f32]| {
+                    let n = w.norms.as_ref().map(|(n1, n2)| if i == 1 { n1 } else { n2 });
+                    n.map(|n| n.forward(x, keep)).unzip()
+                };
+                let (n1, ln1) = norm(1, &x);
+                let qkv = w.in_proj.forward(n1.as_ref().map_or(&x[..], |n| &n[..]));
                 let (p, ctx) = self.attention(&qkv, b, l);
                 let ao = w.out_proj.forward(&ctx);
                 let x1 = add_relu(&x, &ao);
-                let (n2, ln2) = w.norm2.forward(&x1, keep);
-                let h1 = w.ffn1.forward_act(&n2, true);
+                let (n2, ln2) = norm(2, &x1);
+                let h1 = w.ffn1.forward_act(n2.as_ref().map_or(&x1[..], |n| &n[..]), true);
                 let f = w.ffn2.forward(&h1);
                 let x2 = add_relu(&x1, &f);
-                (x2, LayerCache { x, n1: Some(n1), ln1, qkv, p, ctx, ao, ffn_in: n2, ln2, h1, f })
+                let ffn_in = n2.unwrap_or(x1);
+                (x2, LayerCache { x, n1, ln1, qkv, p, ctx, ao, ffn_in, ln2, h1, f })
             }
         }
     }
@@ -317,8 +360,19 @@ impl HostDtqn {
         let d = self.d;
         let n = b * l;
         let mut list = GradList::default();
-        let dz = self.head.backward(&cache.z, &cache.g, dq, &mut list);
-        let mut dx = self.norm.backward(&dz, &cache.ln_f, &mut list);
+        let mut dx = match (&self.output, &cache.ln_f, &cache.g) {
+            (HostOutput::NormHead(out), Some(ln_f), Some(g)) => {
+                let (norm, head) = &**out;
+                let dz = head.backward(&cache.z, g, dq, &mut list);
+                norm.backward(&dz, ln_f, &mut list)
+            }
+            (HostOutput::Linear(out), ..) => {
+                let mut dz = Buf::scratch(dq.len() / self.n_actions * d);
+                out.backward(&cache.z, dq, Some((&mut dz, false)), &mut list);
+                dz
+            }
+            _ => unreachable!("the cache of a forward of this network"),
+        };
         for (w, c) in self.layers.iter().zip(&cache.layers).rev() {
             dx = self.layer_backward(w, c, dx, &mut list, b, l);
         }
@@ -349,14 +403,17 @@ impl HostDtqn {
         match self.order {
             LayerOrder::PostNorm => {
                 // x2 = LN2(x1 + relu(f)), f = ffn2(relu(ffn1(x1))), x1 = LN1(x + relu(ao)).
-                let du2 = w.norm2.backward(&dy, &c.ln2, list);
+                let (norm1, norm2) = w.norms.as_ref().expect("post-norm blocks have LayerNorms");
+                let (ln1, ln2) = (c.ln1.as_ref(), c.ln2.as_ref());
+                let (ln1, ln2) = (ln1.expect("LN1 cache"), ln2.expect("LN2 cache"));
+                let du2 = norm2.backward(&dy, ln2, list);
                 let df = relu_masked_bias(&du2, &c.f, &w.ffn2.bias_or_zero());
                 let mut dh1 = Buf::scratch(df.len() * 4);
                 w.ffn2.backward(&c.h1, &df, Some((&mut dh1, false)), list);
                 relu_mask(&mut dh1, &c.h1);
                 let mut dx1 = du2;
                 w.ffn1.backward(&c.ffn_in, &dh1, Some((&mut dx1, true)), list);
-                let du1 = w.norm1.backward(&dx1, &c.ln1, list);
+                let du1 = norm1.backward(&dx1, ln1, list);
                 let dao = relu_masked_bias(&du1, &c.ao, &w.out_proj.bias_or_zero());
                 let mut dctx = Buf::scratch(dao.len());
                 w.out_proj.backward(&c.ctx, &dao, Some((&mut dctx, false)), list);
@@ -366,24 +423,35 @@ impl HostDtqn {
                 dx
             }
             LayerOrder::IdentityMap => {
-                // x2 = x1 + relu(f(LN2(x1))), x1 = x + relu(ao(LN1(x))).
+                // x2 = x1 + relu(f(LN2(x1))), x1 = x + relu(ao(LN1(x))); without LayerNorms
+                // (ATTN) the projections' input gradients add straight into dx1 and dx.
+                let norms = w.norms.as_ref();
                 let df = relu_masked(&dy, &c.f);
                 let mut dh1 = Buf::scratch(df.len() * 4);
                 w.ffn2.backward(&c.h1, &df, Some((&mut dh1, false)), list);
                 relu_mask(&mut dh1, &c.h1);
-                let mut dn2 = Buf::scratch(dy.len());
-                w.ffn1.backward(&c.ffn_in, &dh1, Some((&mut dn2, false)), list);
                 let mut dx1 = dy;
-                w.norm2.backward_into(&dn2, &c.ln2, &mut dx1, true, list);
+                match (norms, &c.ln2) {
+                    (Some((_, norm2)), Some(ln2)) => {
+                        let mut dn2 = Buf::scratch(dx1.len());
+                        w.ffn1.backward(&c.ffn_in, &dh1, Some((&mut dn2, false)), list);
+                        norm2.backward_into(&dn2, ln2, &mut dx1, true, list);
+                    }
+                    _ => w.ffn1.backward(&c.ffn_in, &dh1, Some((&mut dx1, true)), list),
+                }
                 let dao = relu_masked(&dx1, &c.ao);
                 let mut dctx = Buf::scratch(dao.len());
                 w.out_proj.backward(&c.ctx, &dao, Some((&mut dctx, false)), list);
                 let dqkv = self.attention_backward(&c.qkv, &c.p, &dctx, b, l);
-                let mut dn1 = Buf::scratch(dx1.len());
-                let n1 = c.n1.as_ref().expect("identity-map cache");
-                w.in_proj.backward(n1, &dqkv, Some((&mut dn1, false)), list);
                 let mut dx = dx1;
-                w.norm1.backward_into(&dn1, &c.ln1, &mut dx, true, list);
+                match (norms, &c.n1, &c.ln1) {
+                    (Some((norm1, _)), Some(n1), Some(ln1)) => {
+                        let mut dn1 = Buf::scratch(dx.len());
+                        w.in_proj.backward(n1, &dqkv, Some((&mut dn1, false)), list);
+                        norm1.backward_into(&dn1, ln1, &mut dx, true, list);
+                    }
+                    _ => w.in_proj.backward(&c.x, &dqkv, Some((&mut dx, true)), list),
+                }
                 dx
             }
         }

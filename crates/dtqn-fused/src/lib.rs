@@ -1,4 +1,4 @@
-//! The fused CPU training update: the TD-loss gradients of DTQN and DRQN on burn-flex, computed
+//! The fused CPU training update: the TD-loss gradients of DTQN, ATTN and DRQN on burn-flex, computed
 //! by hand-written forward and backward passes over host buffers instead of burn's autodiff.
 //!
 //! burn's autodiff runs a DTQN update as a few hundred separate tensor operations; on one CPU
@@ -19,9 +19,11 @@
 //! crate: without it the autodiff update runs unchanged.
 //!
 //! Files: `dtqn.rs` and `attn16.rs` (DTQN's passes, the AVX-512 attention for 16-wide heads),
+//! `attn.rs` (ATTN's host copy, which runs DTQN's passes without LayerNorms),
 //! `drqn.rs` (DRQN's), `host.rs` (host copies of burn layers, the gradient list), `kernels/`
 //! (matrix products, LayerNorm, softmax, the LSTM cell, the buffer pool).
 
+mod attn;
 mod attn16;
 mod drqn;
 mod dtqn;
@@ -135,8 +137,8 @@ macro_rules! fused_update {
 
 fused_update!(dtqn_model::Dtqn, dtqn::HostDtqn);
 fused_update!(dtqn_baselines::RecurrentQNet, drqn::HostDrqn);
+fused_update!(Attn, attn::HostAttn);
 no_fused_update!(Dqn, "DQN has no fused update");
-no_fused_update!(Attn, "ATTN has no fused update");
 
 /// The batch with the two fields the passes read in another form: actions as indices, the mask
 /// as 0/1 floats.

@@ -193,6 +193,17 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     assert!(ok, "{err}");
     assert!(err.contains("6 runs: 5 already finished, 1 to run"), "{err}");
     assert!(run.join("finished.json").exists());
+    // One stopped before its first checkpoint cannot resume: it starts again, and its earlier
+    // files are kept in an archive folder.
+    let run = dir.path().join("runs/smoke/gv-memory-5x5/drqn/seed-2");
+    std::fs::remove_file(run.join("finished.json")).unwrap();
+    std::fs::remove_file(run.join("checkpoint.bin")).unwrap();
+    let before = std::fs::read_to_string(run.join("results.csv")).unwrap();
+    let (ok, _, err) = dtqn(&["reproduce", "fig9", "--out", out]);
+    assert!(ok, "{err}");
+    assert!(err.contains("drqn seed 2: stopped before its first checkpoint"), "{err}");
+    assert!(run.join("finished.json").exists() && run.join("checkpoint.bin").exists());
+    assert_eq!(std::fs::read_to_string(run.join("archive-1/results.csv")).unwrap(), before);
 
     // --export copies the small files and the figure, never a checkpoint; the copy redraws the
     // same figure with --plot-only.

@@ -1,6 +1,7 @@
 //! Test helpers: random padded batches, and how far a network's fused gradients are from
 //! burn's autodiff on one (the agreement tests of `dtqn.rs` and `drqn.rs` here).
 
+mod attn;
 mod drqn;
 mod dtqn;
 

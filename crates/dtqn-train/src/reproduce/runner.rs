@@ -65,8 +65,17 @@ pub(crate) fn is_finished(dir: &Path) -> bool {
     dir.join(crate::trainer::files::FINISHED).exists()
 }
 
+/// A run that wrote results but was stopped before its first checkpoint: it cannot be resumed,
+/// so it is started again.
+fn stopped_before_first_checkpoint(dir: &Path) -> bool {
+    use crate::trainer::files;
+    dir.join(files::RESULTS).exists() && !dir.join(files::CHECKPOINT).exists() && !is_finished(dir)
+}
+
 /// Runs every unfinished run, `jobs` at a time, as `dtqn train` child processes (the current
-/// executable). Finished runs are skipped; interrupted ones resume from their checkpoints.
+/// executable). Finished runs are skipped; interrupted ones resume from their checkpoints, and
+/// those stopped before their first checkpoint start again, their files moved into an
+/// `archive-N` folder of the run directory (nothing is deleted).
 pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<()> {
     let exe = std::env::current_exe().context("locating the dtqn executable")?;
     let todo: Vec<&PlannedRun> = runs.iter().filter(|r| !is_finished(&r.dir)).collect();
@@ -97,6 +106,18 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
             }
             std::fs::create_dir_all(&run.dir)
                 .with_context(|| format!("creating {}", run.dir.display()))?;
+            if stopped_before_first_checkpoint(&run.dir)
+                && let Some(archive) = crate::trainer::archive_run(&run.dir)?
+            {
+                eprintln!(
+                    "{} {} seed {}: stopped before its first checkpoint, so it starts again \
+                     (its earlier files are in {})",
+                    run.domain,
+                    run.series.key(),
+                    run.seed,
+                    archive.display()
+                );
+            }
             let requested = run.dir.join(crate::run_dir::REQUESTED);
             crate::fs::write(&requested, run.config.to_toml())?;
             let log = crate::fs::create(run.dir.join(crate::run_dir::TRAIN_LOG))?;

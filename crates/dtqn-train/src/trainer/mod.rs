@@ -606,7 +606,7 @@ fn train_with<C: QNetworkConfig<Network: FusedUpdate>>(
 
 /// Moves every file and folder of `out` except its lock and earlier archives into
 /// `out/archive-N` (the first free N); `None` when there was nothing to move.
-fn archive_run(out: &Path) -> anyhow::Result<Option<std::path::PathBuf>> {
+pub(crate) fn archive_run(out: &Path) -> anyhow::Result<Option<std::path::PathBuf>> {
     let is_archive =
         |name: &str| name.strip_prefix("archive-").is_some_and(|n| n.parse::<u64>().is_ok());
     let mut entries = Vec::new();
