@@ -113,7 +113,8 @@ pub(crate) struct HostDtqn {
 struct LayerCache {
     /// The block input.
     x: Buf,
-    /// The input of the q/k/v projection (LN1 output for the identity-map order, else `x`).
+    /// The input of the q/k/v projection where it is not `x`: LN1's output in the identity-map
+    /// order with LayerNorms.
     n1: Option<Buf>,
     ln1: Option<NormCache>,
     qkv: Buf,
@@ -122,7 +123,8 @@ struct LayerCache {
     p: Buf,
     ctx: Buf,
     ao: Buf,
-    /// The FFN input (LN1 output for post-norm, LN2 output for identity-map).
+    /// The FFN input (LN1 output for post-norm, LN2 output for identity-map, `x1` in ATTN's
+    /// block).
     ffn_in: Buf,
     ln2: Option<NormCache>,
     h1: Buf,
