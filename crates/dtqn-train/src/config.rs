@@ -61,6 +61,10 @@ pub struct TrainConfig {
     /// has them (DTQN with residual combine and no dropout): the same math as autodiff, faster.
     /// `false` always uses burn's autodiff.
     pub fused_cpu_update: bool,
+    /// Flush subnormal floats to zero on the training thread (x86-64's FTZ and DAZ; see
+    /// `crate::denormals`): values below 1.2e-38 become 0 instead of slowing every operation
+    /// on them down. `false` keeps IEEE gradual underflow, as PyTorch does by default.
+    pub flush_denormals: bool,
 }
 
 impl Default for TrainConfig {
@@ -80,6 +84,7 @@ impl Default for TrainConfig {
             mask_padding: false,
             tail_windows: false,
             fused_cpu_update: true,
+            flush_denormals: true,
         }
     }
 }

@@ -7,6 +7,7 @@
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
+pub mod denormals;
 pub mod device;
 pub mod figures;
 pub(crate) mod fs;

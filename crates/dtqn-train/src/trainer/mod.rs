@@ -231,6 +231,8 @@ struct Loop<N: FusedUpdate> {
     update_cfg: UpdateConfig,
     /// Fused or autodiff, chosen when the loop is built.
     route: UpdateRoute,
+    /// Whether this thread flushes subnormal floats to zero (`train.flush_denormals`).
+    flushing: bool,
     batch: SequenceBatch,
     obs_dim: usize,
     n_actions: usize,
@@ -482,6 +484,8 @@ impl<N: FusedUpdate> Loop<N> {
         let act_state = policy.initial_state(&device);
         let update_cfg = update_config(&cfg.train);
         let route = UpdateRoute::choose(&policy, &device, cfg.train.fused_cpu_update);
+        // Set here, on the thread that will train, before anything is computed.
+        let flushing = cfg.train.flush_denormals && crate::denormals::flush_on_this_thread();
         let seed = cfg.seed;
         Ok(Loop {
             out: out.to_path_buf(),
@@ -515,6 +519,7 @@ impl<N: FusedUpdate> Loop<N> {
             started: Instant::now(),
             update_cfg,
             route,
+            flushing,
             batch: SequenceBatch::default(),
             cfg,
         })
@@ -737,6 +742,11 @@ fn train_in<C: QNetworkConfig<Network: FusedUpdate>>(
     let mut lp = Loop::new(net_cfg, cfg, out)?;
     let seed = lp.cfg.seed;
     options.progress.note(&lp.route.describe());
+    options.progress.note(match (lp.flushing, lp.cfg.train.flush_denormals) {
+        (true, _) => "subnormal floats: flushed to zero (train.flush_denormals)",
+        (false, true) => "subnormal floats: kept (no flush switch on this CPU architecture)",
+        (false, false) => "subnormal floats: kept (train.flush_denormals = false)",
+    });
 
     let mut first_step = 0;
     let resumed = options.resume && ckpt_path.exists();
