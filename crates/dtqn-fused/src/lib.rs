@@ -112,13 +112,13 @@ macro_rules! no_fused_update {
     };
 }
 
-/// For networks with a fused form: `$host` is its host copy, whose `unsupported` says why a
-/// variant has none and whose `new` copies the parameters; [`fused_td_gradients`] runs it.
+/// For networks with a fused form: `$unsupported` says why a variant has none, `$copy` makes the
+/// host copy (a [`HostNet`]) that [`fused_td_gradients`] runs.
 macro_rules! fused_update {
-    ($net:ty, $host:ty) => {
+    ($net:ty, $unsupported:path, $copy:path) => {
         impl FusedUpdate for $net {
             fn fused_support(&self) -> Result<(), &'static str> {
-                <$host>::unsupported(self)
+                $unsupported(self)
             }
 
             fn fused_td_gradients(
@@ -128,16 +128,16 @@ macro_rules! fused_update {
                 config: &UpdateConfig,
                 device: &Device,
             ) -> Result<FusedGradients, &'static str> {
-                let (p, t) = (<$host>::new(self)?, <$host>::new(target)?);
+                let (p, t) = ($copy(self)?, $copy(target)?);
                 Ok(fused_td_gradients(p, t, batch, config, device))
             }
         }
     };
 }
 
-fused_update!(dtqn_model::Dtqn, dtqn::HostDtqn);
-fused_update!(dtqn_baselines::RecurrentQNet, drqn::HostDrqn);
-fused_update!(Attn, attn::HostAttn);
+fused_update!(dtqn_model::Dtqn, dtqn::HostDtqn::unsupported, dtqn::HostDtqn::new);
+fused_update!(dtqn_baselines::RecurrentQNet, drqn::HostDrqn::unsupported, drqn::HostDrqn::new);
+fused_update!(Attn, attn::unsupported, attn::host_copy);
 no_fused_update!(Dqn, "DQN has no fused update");
 
 /// The batch with the two fields the passes read in another form: actions as indices, the mask

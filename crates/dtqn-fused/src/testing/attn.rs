@@ -10,13 +10,7 @@ use dtqn_model::update::{LossPositions, UpdateConfig};
 use dtqn_model::{InputSpec, ObsKind, QNetworkConfig};
 
 fn config() -> UpdateConfig {
-    UpdateConfig {
-        gamma: 0.9,
-        lr: 1e-3,
-        max_grad_norm: None,
-        loss_positions: LossPositions::All,
-        mask_padding: false,
-    }
+    super::update_config(0.9)
 }
 
 fn spec(obs_kind: ObsKind, context_len: usize) -> InputSpec {

@@ -9,13 +9,7 @@ use dtqn_model::update::{LossPositions, UpdateConfig};
 use dtqn_model::{InputSpec, ObsKind, QNetworkConfig};
 
 fn config() -> UpdateConfig {
-    UpdateConfig {
-        gamma: 0.95,
-        lr: 1e-3,
-        max_grad_norm: None,
-        loss_positions: LossPositions::All,
-        mask_padding: false,
-    }
+    super::update_config(0.95)
 }
 
 fn check(spec: InputSpec, config: UpdateConfig) {

@@ -20,13 +20,7 @@ fn spec(obs_kind: ObsKind) -> InputSpec {
 }
 
 fn config() -> UpdateConfig {
-    UpdateConfig {
-        gamma: 0.9,
-        lr: 1e-3,
-        max_grad_norm: None,
-        loss_positions: LossPositions::All,
-        mask_padding: false,
-    }
+    super::update_config(0.9)
 }
 
 fn net(order: LayerOrder, position: PositionKind) -> DtqnConfig {

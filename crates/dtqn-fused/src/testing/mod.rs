@@ -14,6 +14,17 @@ use dtqn_model::update::{
 use dtqn_model::{InputSpec, ObsKind, QNetworkConfig};
 use rand::{Rng, SeedableRng};
 
+/// The agreement tests' update settings: discount `gamma`, all positions, no clip, no mask.
+pub(crate) fn update_config(gamma: f32) -> UpdateConfig {
+    UpdateConfig {
+        gamma,
+        lr: 1e-3,
+        max_grad_norm: None,
+        loss_positions: dtqn_model::update::LossPositions::All,
+        mask_padding: false,
+    }
+}
+
 /// A batch as the replay buffer assembles it, in plain vectors.
 pub(crate) struct Vecs {
     b: usize,
