@@ -5,8 +5,9 @@
 //! run at the laptop settings fell from about 130 to 40 steps/s over 50,000 steps, and the same
 //! run resumed with flushing on took a fifth of the time (docs/BENCHMARKS.md, "Subnormal
 //! floats"). Flush-to-zero and denormals-are-zero (the x86-64 MXCSR bits FTZ and DAZ) turn them
-//! into 0; nothing a run computes depends on values that small (the demo preset's CSVs are
-//! byte-identical with and without it). The setting belongs to a thread (on Linux the threads it
+//! into 0. Runs stay deterministic; their numbers can change, as with any change of rounding:
+//! the demo preset's CSVs are byte-identical with and without it, Memory Cards seed 1 over 50,000
+//! steps too, seed 2 only up to step 36,000. The setting belongs to a thread (on Linux the threads it
 //! starts afterwards inherit it): the training loop sets it on its own thread when it is built,
 //! so tests, `dtqn parity` and other library users keep IEEE gradual underflow unless they
 //! train.
