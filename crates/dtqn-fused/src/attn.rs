@@ -1,10 +1,9 @@
 //! ATTN's host copy: the DTQN passes of `dtqn.rs` with ATTN's block (the identity-map order
 //! without LayerNorms) and its one-layer output.
 
-use crate::dtqn::{HostDtqn, HostLayer, HostOutput};
-use crate::host::{HostEmbedding, HostLinear, HostParam};
+use crate::dtqn::{HostDtqn, HostLayer, HostOutput, host_position};
+use crate::host::{HostEmbedding, HostLinear};
 use dtqn_baselines::Attn;
-use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
 
 /// Every ATTN has a fused form (it has no dropout and no gates).
@@ -15,14 +14,9 @@ pub(crate) fn unsupported(_net: &Attn) -> Result<(), &'static str> {
 /// The host copy of `net`: a [`HostDtqn`] of one bare block and a linear output.
 pub(crate) fn host_copy(net: &Attn) -> Result<HostDtqn, &'static str> {
     unsupported(net)?;
-    let position = net
-        .position
-        .table
-        .as_ref()
-        .map(|t| (HostParam::new(t), net.position.kind == PositionKind::Learned));
     Ok(HostDtqn {
         embedding: HostEmbedding::new(&net.embedding),
-        position,
+        position: host_position(&net.position),
         layers: vec![HostLayer::bare(&net.attention, &net.ffn1, &net.ffn2)],
         output: HostOutput::Linear(HostLinear::new(&net.to_actions)),
         heads: net.attention.n_heads,

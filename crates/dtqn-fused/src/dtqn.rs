@@ -12,7 +12,7 @@ use crate::kernels::{
 use burn::nn::{LayerNorm, Linear};
 use dtqn_model::Dtqn;
 use dtqn_model::attention::CausalSelfAttention;
-use dtqn_model::position::PositionKind;
+use dtqn_model::position::{PositionEncoding, PositionKind};
 use dtqn_model::transformer::LayerOrder;
 
 /// burn's default LayerNorm ε, which every DTQN LayerNorm uses.
@@ -95,6 +95,11 @@ pub(crate) enum HostOutput {
     Linear(HostLinear),
 }
 
+/// The host copy of a position encoding's table, if it has one, and whether it is trained.
+pub(crate) fn host_position(p: &PositionEncoding) -> Option<(HostParam, bool)> {
+    p.table.as_ref().map(|t| (HostParam::new(t), p.kind == PositionKind::Learned))
+}
+
 /// A DTQN's (or ATTN's) parameters copied to the host, in burn's layouts.
 pub(crate) struct HostDtqn {
     pub(crate) embedding: HostEmbedding,
@@ -162,11 +167,7 @@ impl HostDtqn {
     pub(crate) fn new(net: &Dtqn) -> Result<Self, &'static str> {
         Self::unsupported(net)?;
         let embedding = HostEmbedding::new(&net.embedding);
-        let position = net
-            .position
-            .table
-            .as_ref()
-            .map(|t| (HostParam::new(t), net.position.kind == PositionKind::Learned));
+        let position = host_position(&net.position);
         let layers: Vec<HostLayer> = net
             .layers
             .iter()
@@ -253,16 +254,12 @@ impl HostDtqn {
             }
             LayerOrder::IdentityMap => {
                 // Without LayerNorms (ATTN) LN1 and LN2 are the identity.
-                let norm = |i: usize, x: &[f32]| {
-                    let n = w.norms.as_ref().map(|(n1, n2)| if i == 1 { n1 } else { n2 });
-                    n.map(|n| n.forward(x, keep)).unzip()
-                };
-                let (n1, ln1) = norm(1, &x);
+                let (n1, ln1) = w.norms.as_ref().map(|(n, _)| n.forward(&x, keep)).unzip();
                 let qkv = w.in_proj.forward(n1.as_ref().map_or(&x[..], |n| &n[..]));
                 let (p, ctx) = self.attention(&qkv, b, l);
                 let ao = w.out_proj.forward(&ctx);
                 let x1 = add_relu(&x, &ao);
-                let (n2, ln2) = norm(2, &x1);
+                let (n2, ln2) = w.norms.as_ref().map(|(_, n)| n.forward(&x1, keep)).unzip();
                 let h1 = w.ffn1.forward_act(n2.as_ref().map_or(&x1[..], |n| &n[..]), true);
                 let f = w.ffn2.forward(&h1);
                 let x2 = add_relu(&x1, &f);
