@@ -90,9 +90,9 @@ enum Command {
         #[arg(long)]
         raw: bool,
     },
-    /// Time the real training loop (after a short prefill, no evaluations): prints `key: value`
-    /// lines on stdout (steps_per_s, update_ms_median, sample_ms_median, act_ms_median,
-    /// env_ms_median, peak_rss_mb).
+    /// Time the real training loop (after a short prefill), then one evaluation: prints `key:
+    /// value` lines on stdout (steps_per_s, update_ms_median, sample_ms_median, act_ms_median,
+    /// env_ms_median, eval_s, peak_rss_mb).
     Bench {
         #[command(flatten)]
         network: NetworkArgs,
@@ -596,6 +596,7 @@ fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow::Result<()>
     println!("sample_ms_median: {:.4}", r.sample_ms_median);
     println!("act_ms_median: {:.4}", r.act_ms_median);
     println!("env_ms_median: {:.5}", r.env_ms_median);
+    println!("eval_s: {:.3}", r.eval_s);
     println!("peak_rss_mb: {:.1}", r.peak_rss_mb);
     Ok(())
 }

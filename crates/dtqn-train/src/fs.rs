@@ -17,6 +17,16 @@ pub fn create(path: impl AsRef<Path>) -> anyhow::Result<File> {
     File::create(path).with_context(|| format!("creating {}", path.display()))
 }
 
+/// Opens `path` for appending, creating it if missing, naming the path on error.
+pub fn append(path: impl AsRef<Path>) -> anyhow::Result<File> {
+    let path = path.as_ref();
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("opening {} to append", path.display()))
+}
+
 /// `std::fs::create_dir_all`, naming the path on error.
 pub fn create_dir_all(path: impl AsRef<Path>) -> anyhow::Result<()> {
     let path = path.as_ref();

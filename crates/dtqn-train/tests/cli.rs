@@ -290,6 +290,7 @@ fn bench_prints_only_key_value_lines_for_every_figure() {
                 "sample_ms_median",
                 "act_ms_median",
                 "env_ms_median",
+                "eval_s",
                 "peak_rss_mb"
             ]
         );

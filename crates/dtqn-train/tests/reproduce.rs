@@ -193,6 +193,9 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     assert!(ok, "{err}");
     assert!(err.contains("6 runs: 5 already finished, 1 to run"), "{err}");
     assert!(run.join("finished.json").exists());
+    // Its log keeps the first attempt's lines and adds the second's.
+    let log = std::fs::read_to_string(run.join("train.log")).unwrap();
+    assert_eq!(log.matches("--- dtqn reproduce: started").count(), 2, "{log}");
     // One stopped before its first checkpoint cannot resume: it starts again, and its earlier
     // files are kept in an archive folder.
     let run = dir.path().join("runs/smoke/gv-memory-5x5/drqn/seed-2");
@@ -275,6 +278,54 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     let ours = format!("{}/results.csv", dirs[0]);
     let (ok, _, err) = dtqn(&["plot", "--out", stem.as_str(), "--reference", ours.as_str()]);
     assert!(!ok && err.contains("not a reference results.csv"), "{err}");
+}
+
+#[test]
+fn a_table1_of_the_variants_run_so_far_has_their_rows_only() {
+    // Hand-written results: twelve evaluations a run, the first two at 0 success, then ten at
+    // the run's final success (the table's figure is the mean of the last ten).
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    for (series, seed, success) in
+        [("dtqn", 1, 1.0), ("dtqn", 2, 0.5), ("dtqn-last-only", 1, 0.0), ("dtqn-last-only", 2, 0.2)]
+    {
+        let run = dir.path().join(format!("runs/smoke/memory-cards/{series}/seed-{seed}"));
+        std::fs::create_dir_all(&run).unwrap();
+        let mut csv = String::from(
+            "step,success_rate,return,episode_length,hours,mean_success_rate,mean_return,mean_episode_length\n",
+        );
+        for i in 0..12 {
+            let s = if i < 2 { 0.0 } else { success };
+            csv.push_str(&format!("{},{s},{s},10.0,0.01,{s},{s},10.0\n", i * 100));
+        }
+        std::fs::write(run.join("results.csv"), csv).unwrap();
+    }
+    let (ok, _, err) = dtqn(&[
+        "reproduce",
+        "table1",
+        "--scale",
+        "smoke",
+        "--seeds",
+        "2",
+        "--plot-only",
+        "--domain",
+        "memory-cards",
+        "--series",
+        "dtqn",
+        "--series",
+        "dtqn-last-only",
+        "--out",
+        out,
+    ]);
+    assert!(ok, "{err}");
+    let md = std::fs::read_to_string(dir.path().join("table1/table1.md")).unwrap();
+    assert!(
+        md.contains("| Intermediate Q-value prediction | DTQN (ours) | 75.0 ± 25.0 | 75.00 |"),
+        "{md}"
+    );
+    assert!(md.contains("|  | None | 10.0 ± 10.0 | 10.00 |"), "{md}");
+    // No row for a variant that was not asked for, and no section without one.
+    assert!(!md.contains("Gate") && !md.contains("Positional") && !md.contains("NaN"), "{md}");
 }
 
 #[test]

@@ -147,7 +147,10 @@ fn ablation_table(spec: &FigureSpec, runs: &[PlannedRun]) -> anyhow::Result<Tabl
         rows.push((sec.to_string(), cells));
         Ok(())
     };
-    // DTQN appears in every section, as in the paper.
+    // DTQN appears in every section, as in the paper. A series left out by `--series` has no
+    // row (a table of the variants run so far), and a section with none of its variants has
+    // none.
+    let kept = |s: &SeriesKind| spec.series.contains(s);
     for (sec, members) in [
         (
             "Transformer structure",
@@ -156,8 +159,14 @@ fn ablation_table(spec: &FigureSpec, runs: &[PlannedRun]) -> anyhow::Result<Tabl
         ("Positional encodings", vec![SeriesKind::Sinusoidal, SeriesKind::NoPositions]),
         ("Intermediate Q-value prediction", vec![SeriesKind::LastOnly]),
     ] {
+        let members: Vec<SeriesKind> = members.into_iter().filter(kept).collect();
+        if members.is_empty() {
+            continue;
+        }
         let base = if sec == "Positional encodings" { "Learned (ours)" } else { "DTQN (ours)" };
-        row_of(DTQN, sec, base)?;
+        if kept(&DTQN) {
+            row_of(DTQN, sec, base)?;
+        }
         for s in members {
             debug_assert_eq!(section(s), sec);
             let label = if s == SeriesKind::LastOnly { "None" } else { s.label() };

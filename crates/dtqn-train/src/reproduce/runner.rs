@@ -120,7 +120,15 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
             }
             let requested = run.dir.join(crate::run_dir::REQUESTED);
             crate::fs::write(&requested, run.config.to_toml())?;
-            let log = crate::fs::create(run.dir.join(crate::run_dir::TRAIN_LOG))?;
+            // Appended to: a resumed run's log keeps what its earlier attempts printed.
+            let mut log = crate::fs::append(run.dir.join(crate::run_dir::TRAIN_LOG))?;
+            {
+                use std::io::Write;
+                let now = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_secs());
+                writeln!(log, "--- dtqn reproduce: started at unix time {now}")?;
+            }
             let child = std::process::Command::new(&exe)
                 .args(["train", "--env", &run.config.env.name, "--config"])
                 .arg(&requested)

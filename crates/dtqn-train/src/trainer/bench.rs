@@ -27,6 +27,11 @@ pub struct BenchReport {
     pub act_ms_median: f64,
     /// Median of one environment step with its replay insertion.
     pub env_ms_median: f64,
+    /// Seconds of one evaluation (`eval.episodes` greedy episodes on the evaluation
+    /// environment, as the run makes them) with the network the timed steps left: nearly
+    /// untrained, so its episodes last as long as an untrained policy's, which for domains
+    /// with a time limit is usually longer than a trained one's.
+    pub eval_s: f64,
     /// Peak resident memory of the process.
     pub peak_rss_mb: f64,
     /// Which update path ran ([`UpdateRoute::describe`]).
@@ -72,7 +77,7 @@ pub fn peak_rss_mb() -> f64 {
 }
 
 /// Runs the training loop of `cfg` for `steps` steps after `prefill` random steps, without
-/// evaluations or files, timing each phase.
+/// files, timing each phase, then times one evaluation.
 pub fn bench(cfg: &RunConfig, steps: u64, prefill: u64) -> anyhow::Result<BenchReport> {
     match run_bench(cfg, BenchMode::Loop { steps, prefill })? {
         BenchOutcome::Loop(r) => Ok(r),
@@ -141,6 +146,16 @@ impl<N: FusedUpdate> Loop<N> {
             update.push(t.update);
         }
         let secs = start.elapsed().as_secs_f64();
+        let start = Instant::now();
+        super::evaluate(
+            &self.policy.valid(),
+            self.eval_env.as_mut(),
+            self.cfg.eval.episodes,
+            self.cfg.eval_step_cap(),
+            Some(self.cfg.seed),
+            &self.device,
+        )?;
+        let eval_s = start.elapsed().as_secs_f64();
         Ok(BenchReport {
             steps,
             steps_per_s: steps as f64 / secs.max(1e-12),
@@ -148,6 +163,7 @@ impl<N: FusedUpdate> Loop<N> {
             sample_ms_median: median_ms(sample),
             act_ms_median: median_ms(act),
             env_ms_median: median_ms(env),
+            eval_s,
             peak_rss_mb: peak_rss_mb(),
             update_route: self.route.describe(),
         })
