@@ -37,9 +37,9 @@ impl RunCost {
 /// the median: a run's time is the sum of its steps, and the medians of the phases missed a
 /// quarter of it on the laptop scale. The timed steps act with ε fixed at the run's mean ε
 /// ([`mean_epsilon`]): the first steps of a run act almost only at random, which skips the
-/// acting forward that most of its steps pay. The evaluation is timed once, at the start of
-/// training, where an untrained policy's episodes often run to the time limit: for domains that
-/// a run learns this overestimates its later evaluations. Measured on an idle machine it is the
+/// acting forward that most of its steps pay. The evaluation is timed once, after the timed
+/// steps, with a nearly untrained network whose episodes often run to the time limit: for
+/// domains that a run learns this overestimates its later evaluations. Measured on an idle machine it is the
 /// cost of one run per core; other work running meanwhile inflates it.
 pub fn measure_run_cost(cfg: &RunConfig) -> anyhow::Result<RunCost> {
     let mut timed = cfg.clone();
@@ -133,6 +133,18 @@ pub(super) fn dry_run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_costs_its_steps_its_evaluations_and_its_prefill() {
+        let mut c =
+            crate::scale::Scale::Smoke.config("hallway", super::super::catalogue::DTQN, 1).unwrap();
+        (c.steps, c.eval.period, c.train.prefill_steps) = (1_000, 300, 40);
+        // Evaluations at steps 0, 300, 600 and 900, as the loop makes them (`step % period`).
+        let cost = RunCost { step_s: 0.01, eval_s: 2.0, prefill_step_s: 0.5 };
+        assert!((cost.run_secs(&c) - (10.0 + 4.0 * 2.0 + 20.0)).abs() < 1e-9);
+        c.steps = 900;
+        assert!((cost.run_secs(&c) - (9.0 + 3.0 * 2.0 + 20.0)).abs() < 1e-9);
+    }
 
     #[test]
     fn the_mean_epsilon_of_the_laptop_schedule() {
