@@ -588,7 +588,7 @@ fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow::Result<()>
         cfg.network.d_model,
         cfg.train.context_len
     );
-    let r = trainer::bench(&cfg, steps, prefill)?;
+    let r = trainer::bench(&cfg, steps, prefill, true)?;
     eprintln!("{}", r.update_route);
     println!("steps: {}", r.steps);
     println!("steps_per_s: {:.3}", r.steps_per_s);
@@ -596,7 +596,7 @@ fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow::Result<()>
     println!("sample_ms_median: {:.4}", r.sample_ms_median);
     println!("act_ms_median: {:.4}", r.act_ms_median);
     println!("env_ms_median: {:.5}", r.env_ms_median);
-    println!("eval_s: {:.3}", r.eval_s);
+    println!("eval_s: {:.3}", r.eval_s.unwrap_or(f64::NAN));
     println!("peak_rss_mb: {:.1}", r.peak_rss_mb);
     Ok(())
 }

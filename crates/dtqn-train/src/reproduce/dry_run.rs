@@ -20,7 +20,7 @@ const TIMED_STEPS: u64 = 60;
 pub fn measure_step_secs(cfg: &RunConfig) -> anyhow::Result<f64> {
     let mut timed = cfg.clone();
     timed.exploration = ExplorationConfig::constant(mean_epsilon(&cfg.clone().resolve()?));
-    let r = crate::trainer::bench(&timed, TIMED_STEPS, cfg.train.batch_size as u64)?;
+    let r = crate::trainer::bench(&timed, TIMED_STEPS, cfg.train.batch_size as u64, false)?;
     Ok(1.0 / r.steps_per_s)
 }
 

@@ -30,8 +30,8 @@ pub struct BenchReport {
     /// Seconds of one evaluation (`eval.episodes` greedy episodes on the evaluation
     /// environment, as the run makes them) with the network the timed steps left: nearly
     /// untrained, so its episodes last as long as an untrained policy's, which for domains
-    /// with a time limit is usually longer than a trained one's.
-    pub eval_s: f64,
+    /// with a time limit is usually longer than a trained one's. `None` when not asked for.
+    pub eval_s: Option<f64>,
     /// Peak resident memory of the process.
     pub peak_rss_mb: f64,
     /// Which update path ran ([`UpdateRoute::describe`]).
@@ -77,9 +77,14 @@ pub fn peak_rss_mb() -> f64 {
 }
 
 /// Runs the training loop of `cfg` for `steps` steps after `prefill` random steps, without
-/// files, timing each phase, then times one evaluation.
-pub fn bench(cfg: &RunConfig, steps: u64, prefill: u64) -> anyhow::Result<BenchReport> {
-    match run_bench(cfg, BenchMode::Loop { steps, prefill })? {
+/// files, timing each phase, then (with `time_eval`) one evaluation.
+pub fn bench(
+    cfg: &RunConfig,
+    steps: u64,
+    prefill: u64,
+    time_eval: bool,
+) -> anyhow::Result<BenchReport> {
+    match run_bench(cfg, BenchMode::Loop { steps, prefill, time_eval })? {
         BenchOutcome::Loop(r) => Ok(r),
         BenchOutcome::Update(_) => unreachable!("a loop bench reports the loop"),
     }
@@ -87,8 +92,9 @@ pub fn bench(cfg: &RunConfig, steps: u64, prefill: u64) -> anyhow::Result<BenchR
 
 /// What a benchmark times.
 enum BenchMode {
-    /// The real loop: `prefill` random steps, then `steps` timed training steps.
-    Loop { steps: u64, prefill: u64 },
+    /// The real loop: `prefill` random steps, then `steps` timed training steps, then one
+    /// timed evaluation if `time_eval`.
+    Loop { steps: u64, prefill: u64, time_eval: bool },
     /// `warmup` + `reps` updates on a synthetic batch, then acting forwards.
     Update { reps: usize, warmup: usize },
 }
@@ -118,8 +124,8 @@ impl WithNetwork for BenchJob<'_> {
     {
         let mut lp = Loop::new(net_cfg, self.cfg.clone(), Path::new("."))?;
         match self.mode {
-            BenchMode::Loop { steps, prefill } => {
-                lp.bench_loop(steps, prefill).map(BenchOutcome::Loop)
+            BenchMode::Loop { steps, prefill, time_eval } => {
+                lp.bench_loop(steps, prefill, time_eval).map(BenchOutcome::Loop)
             }
             BenchMode::Update { reps, warmup } => {
                 lp.bench_update(reps, warmup).map(BenchOutcome::Update)
@@ -129,7 +135,12 @@ impl WithNetwork for BenchJob<'_> {
 }
 
 impl<N: FusedUpdate> Loop<N> {
-    fn bench_loop(&mut self, steps: u64, prefill: u64) -> anyhow::Result<BenchReport> {
+    fn bench_loop(
+        &mut self,
+        steps: u64,
+        prefill: u64,
+        time_eval: bool,
+    ) -> anyhow::Result<BenchReport> {
         let first = self.env.reset(Some(self.cfg.seed));
         self.begin_episode(&first);
         for _ in 0..prefill.max(self.cfg.train.batch_size as u64) {
@@ -146,16 +157,20 @@ impl<N: FusedUpdate> Loop<N> {
             update.push(t.update);
         }
         let secs = start.elapsed().as_secs_f64();
-        let start = Instant::now();
-        super::evaluate(
-            &self.policy.valid(),
-            self.eval_env.as_mut(),
-            self.cfg.eval.episodes,
-            self.cfg.eval_step_cap(),
-            Some(self.cfg.seed),
-            &self.device,
-        )?;
-        let eval_s = start.elapsed().as_secs_f64();
+        let eval_s = if time_eval {
+            let start = Instant::now();
+            super::evaluate(
+                &self.policy.valid(),
+                self.eval_env.as_mut(),
+                self.cfg.eval.episodes,
+                self.cfg.eval_step_cap(),
+                Some(self.cfg.seed),
+                &self.device,
+            )?;
+            Some(start.elapsed().as_secs_f64())
+        } else {
+            None
+        };
         Ok(BenchReport {
             steps,
             steps_per_s: steps as f64 / secs.max(1e-12),
