@@ -31,6 +31,8 @@ pub struct LaptopDomain {
     pub time_limit: Option<u32>,
     /// Steps between target-network copies.
     pub target_update_period: u64,
+    /// Adam's learning rate.
+    pub lr: f64,
 }
 
 const fn row(
@@ -39,21 +41,24 @@ const fn row(
     context_len: usize,
     time_limit: Option<u32>,
     target_update_period: u64,
+    lr: f64,
 ) -> LaptopDomain {
-    LaptopDomain { domain, steps, context_len, time_limit, target_update_period }
+    LaptopDomain { domain, steps, context_len, time_limit, target_update_period, lr }
 }
 
 /// The laptop scale, domain by domain. Why each value, and what each gives across seeds:
 /// docs/results/laptop/README.md.
 pub const LAPTOP: [LaptopDomain; 8] = [
-    row("hallway", 150_000, 20, None, 1_000),
-    row("heavenhell", 100_000, 20, Some(50), 1_000),
-    row("gv-memory-5x5", 100_000, 20, Some(100), 1_000),
-    row("gv-memory-7x7", 100_000, 20, Some(100), 1_000),
-    row("gv-memory-9x9", 100_000, 20, Some(150), 1_000),
-    row("gv-memory-four-rooms-7x7", 100_000, 20, Some(150), 1_000),
-    row("car-flag", 100_000, 20, None, 1_000),
-    row("memory-cards", 50_000, 50, None, 10_000),
+    row("hallway", 150_000, 20, None, 1_000, 3e-4),
+    row("heavenhell", 100_000, 20, Some(50), 1_000, 3e-4),
+    row("gv-memory-5x5", 100_000, 20, Some(100), 1_000, 3e-4),
+    row("gv-memory-7x7", 100_000, 20, Some(100), 1_000, 3e-4),
+    row("gv-memory-9x9", 100_000, 20, Some(150), 1_000, 3e-4),
+    row("gv-memory-four-rooms-7x7", 100_000, 20, Some(150), 1_000, 3e-4),
+    row("car-flag", 100_000, 20, None, 1_000, 3e-4),
+    // lr 1e-4: at the paper's 3e-4 DTQN plateaued near 0.8 with Q-values above the largest
+    // possible return (0) in most of its runs (docs/results/laptop/README.md, "Memory Cards").
+    row("memory-cards", 50_000, 50, None, 10_000, 1e-4),
 ];
 
 impl Scale {
@@ -111,7 +116,7 @@ pub fn laptop_domain(domain: &str) -> anyhow::Result<&'static LaptopDomain> {
 }
 
 /// The laptop settings: d_model 32, one layer, 4 heads, 5,000 random prefill steps stored as
-/// training stores them, a 100,000-step buffer, the paper's lr and γ, ε linear 1 → 0.1 over the
+/// training stores them, a 100,000-step buffer, the paper's γ, ε linear 1 → 0.1 over the
 /// first 30 % of the steps, 40 evaluations of 10 episodes (capped at 200 steps where the domain
 /// has no limit), and the domain's row of [`LAPTOP`].
 fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
@@ -128,7 +133,7 @@ fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
     t.prefill = PrefillMode::Aligned;
     t.context_len = d.context_len;
     t.buffer_capacity = 100_000;
-    t.lr = 3e-4;
+    t.lr = d.lr;
     t.target_update_period = d.target_update_period;
     c.exploration = ExplorationConfig::linear(1.0, 0.1, d.steps * 3 / 10);
     // 40 evaluations: the final success (mean of the last 10) covers the last quarter.

@@ -99,6 +99,7 @@ fn laptop_series_of_a_panel_differ_only_in_the_network() {
             let row = dtqn_train::scale::laptop_domain(r.domain).unwrap();
             assert_eq!(r.config.steps, row.steps, "{id} {}", r.domain);
             assert_eq!(r.config.train.target_update_period, row.target_update_period);
+            assert_eq!(r.config.train.lr, row.lr);
             let first = runs.iter().find(|o| o.domain == r.domain && o.seed == r.seed).unwrap();
             let (mut a, mut b) = (r.config.clone(), first.config.clone());
             for c in [&mut a, &mut b] {
