@@ -57,7 +57,8 @@ pub const LAPTOP: [LaptopDomain; 8] = [
     row("gv-memory-four-rooms-7x7", 100_000, 20, Some(150), 1_000, 3e-4),
     row("car-flag", 100_000, 20, None, 1_000, 3e-4),
     // lr 1e-4: at the paper's 3e-4 DTQN plateaued near 0.8 with Q-values above the largest
-    // possible return (0) in most of its runs (docs/results/laptop/README.md, "Memory Cards").
+    // possible return (0) in most of its runs (docs/results/laptop/README.md, "Memory Cards:
+    // from lr 3e-4 to 1e-4").
     row("memory-cards", 50_000, 50, None, 10_000, 1e-4),
 ];
 
