@@ -281,6 +281,68 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     assert!(!ok && err.contains("not a reference results.csv"), "{err}");
 }
 
+/// Hand-written results of a smoke-scale run: twelve evaluations, the first two at 0 success,
+/// then ten at `success` (a table's figure is the mean of the last ten).
+fn write_smoke_results(out: &Path, domain: &str, series: &str, seed: u64, success: f64) {
+    let run = out.join(format!("runs/smoke/{domain}/{series}/seed-{seed}"));
+    std::fs::create_dir_all(&run).unwrap();
+    let mut csv = String::from(
+        "step,success_rate,return,episode_length,hours,mean_success_rate,mean_return,mean_episode_length\n",
+    );
+    for i in 0..12 {
+        let s = if i < 2 { 0.0 } else { success };
+        csv.push_str(&format!("{},{s},{s},10.0,0.01,{s},{s},10.0\n", i * 100));
+    }
+    std::fs::write(run.join("results.csv"), csv).unwrap();
+}
+
+#[test]
+fn a_table1_cell_not_run_says_so_and_a_cell_run_in_part_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    for (domain, series, seed, success) in [
+        ("memory-cards", "dtqn", 1, 1.0),
+        ("memory-cards", "dtqn", 2, 0.5),
+        ("hallway", "dtqn", 1, 0.8),
+        ("hallway", "dtqn", 2, 0.6),
+        ("memory-cards", "dtqn-last-only", 1, 0.0),
+        ("memory-cards", "dtqn-last-only", 2, 0.2),
+    ] {
+        write_smoke_results(dir.path(), domain, series, seed, success);
+    }
+    let table = |dir: &str| {
+        dtqn(&[
+            "reproduce",
+            "table1",
+            "--scale",
+            "smoke",
+            "--seeds",
+            "2",
+            "--plot-only",
+            "--domain",
+            "memory-cards",
+            "--domain",
+            "hallway",
+            "--series",
+            "dtqn",
+            "--series",
+            "dtqn-last-only",
+            "--out",
+            dir,
+        ])
+    };
+    let (ok, _, err) = table(out);
+    assert!(ok, "{err}");
+    let md = std::fs::read_to_string(dir.path().join("table1/table1.md")).unwrap();
+    assert!(md.contains("| DTQN (ours) | 75.0 ± 25.0 | 70.0 ± 10.0 | 72.50 |"), "{md}");
+    // Hallway's last-only cell has no runs: it says so, and the row has no average.
+    assert!(md.contains("|  | None | 10.0 ± 10.0 | not run | — |"), "{md}");
+    // One seed of a cell is not "not run" but a run missing.
+    write_smoke_results(dir.path(), "hallway", "dtqn-last-only", 1, 0.4);
+    let (ok, _, err) = table(out);
+    assert!(!ok && err.contains("no results"), "{err}");
+}
+
 #[test]
 fn a_table1_of_the_variants_run_so_far_has_their_rows_only() {
     // Hand-written results: twelve evaluations a run, the first two at 0 success, then ten at
@@ -290,16 +352,7 @@ fn a_table1_of_the_variants_run_so_far_has_their_rows_only() {
     for (series, seed, success) in
         [("dtqn", 1, 1.0), ("dtqn", 2, 0.5), ("dtqn-last-only", 1, 0.0), ("dtqn-last-only", 2, 0.2)]
     {
-        let run = dir.path().join(format!("runs/smoke/memory-cards/{series}/seed-{seed}"));
-        std::fs::create_dir_all(&run).unwrap();
-        let mut csv = String::from(
-            "step,success_rate,return,episode_length,hours,mean_success_rate,mean_return,mean_episode_length\n",
-        );
-        for i in 0..12 {
-            let s = if i < 2 { 0.0 } else { success };
-            csv.push_str(&format!("{},{s},{s},10.0,0.01,{s},{s},10.0\n", i * 100));
-        }
-        std::fs::write(run.join("results.csv"), csv).unwrap();
+        write_smoke_results(dir.path(), "memory-cards", series, seed, success);
     }
     let (ok, _, err) = dtqn(&[
         "reproduce",

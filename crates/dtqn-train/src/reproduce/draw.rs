@@ -119,6 +119,9 @@ fn pct(mean: f64, se: f64) -> String {
     format!("{:.1} ± {:.1}", 100.0 * mean, 100.0 * se)
 }
 
+/// What an ablation-table cell without runs says.
+const NOT_RUN: &str = "not run";
+
 fn ablation_table(spec: &FigureSpec, runs: &[PlannedRun]) -> anyhow::Result<Table> {
     let mut columns = vec!["variant".to_string()];
     columns.extend(spec.domains.iter().map(|d| title(d)));
@@ -138,12 +141,23 @@ fn ablation_table(spec: &FigureSpec, runs: &[PlannedRun]) -> anyhow::Result<Tabl
         for &d in &spec.domains {
             let of: Vec<&PlannedRun> =
                 runs.iter().filter(|r| r.domain == d && r.series == s).collect();
+            // A cell none of whose runs has started says so (a table of what has been run so
+            // far); a cell with some of its runs missing is an error, as for the figures.
+            if of.iter().all(|r| !r.dir.join(crate::trainer::files::RESULTS).exists()) {
+                cells.push(NOT_RUN.into());
+                continue;
+            }
             let finals: Vec<f64> = load_runs(&of)?.iter().map(|r| final_success(r)).collect();
             let (m, se) = mean_stderr(&finals);
             means.push(m);
             cells.push(pct(m, se));
         }
-        cells.push(format!("{:.2}", 100.0 * means.iter().sum::<f64>() / means.len().max(1) as f64));
+        // The paper's average is over every domain: a row with a cell not run has none.
+        cells.push(if means.len() == spec.domains.len() {
+            format!("{:.2}", 100.0 * means.iter().sum::<f64>() / means.len().max(1) as f64)
+        } else {
+            "—".into()
+        });
         rows.push((sec.to_string(), cells));
         Ok(())
     };
