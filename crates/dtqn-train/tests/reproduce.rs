@@ -296,6 +296,17 @@ fn write_smoke_results(out: &Path, domain: &str, series: &str, seed: u64, succes
     std::fs::write(run.join("results.csv"), csv).unwrap();
 }
 
+/// `reproduce table1 --plot-only` at the smoke scale, seeds 1–2, of DTQN and its last-only
+/// variant on `domains`, with `out` as its tree.
+fn smoke_last_only_table1(out: &str, domains: &[&str]) -> (bool, String, String) {
+    let mut args = vec!["reproduce", "table1", "--scale", "smoke", "--seeds", "2", "--plot-only"];
+    for d in domains {
+        args.extend(["--domain", d]);
+    }
+    args.extend(["--series", "dtqn", "--series", "dtqn-last-only", "--out", out]);
+    dtqn(&args)
+}
+
 #[test]
 fn a_table1_cell_not_run_says_so_and_a_cell_run_in_part_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
@@ -310,28 +321,8 @@ fn a_table1_cell_not_run_says_so_and_a_cell_run_in_part_is_an_error() {
     ] {
         write_smoke_results(dir.path(), domain, series, seed, success);
     }
-    let table = |dir: &str| {
-        dtqn(&[
-            "reproduce",
-            "table1",
-            "--scale",
-            "smoke",
-            "--seeds",
-            "2",
-            "--plot-only",
-            "--domain",
-            "memory-cards",
-            "--domain",
-            "hallway",
-            "--series",
-            "dtqn",
-            "--series",
-            "dtqn-last-only",
-            "--out",
-            dir,
-        ])
-    };
-    let (ok, _, err) = table(out);
+    let domains = ["memory-cards", "hallway"];
+    let (ok, _, err) = smoke_last_only_table1(out, &domains);
     assert!(ok, "{err}");
     let md = std::fs::read_to_string(dir.path().join("table1/table1.md")).unwrap();
     assert!(md.contains("| DTQN (ours) | 75.0 ± 25.0 | 70.0 ± 10.0 | 72.50 |"), "{md}");
@@ -339,14 +330,12 @@ fn a_table1_cell_not_run_says_so_and_a_cell_run_in_part_is_an_error() {
     assert!(md.contains("|  | None | 10.0 ± 10.0 | not run | — |"), "{md}");
     // One seed of a cell is not "not run" but a run missing.
     write_smoke_results(dir.path(), "hallway", "dtqn-last-only", 1, 0.4);
-    let (ok, _, err) = table(out);
+    let (ok, _, err) = smoke_last_only_table1(out, &domains);
     assert!(!ok && err.contains("no results"), "{err}");
 }
 
 #[test]
 fn a_table1_of_the_variants_run_so_far_has_their_rows_only() {
-    // Hand-written results: twelve evaluations a run, the first two at 0 success, then ten at
-    // the run's final success (the table's figure is the mean of the last ten).
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().to_str().unwrap();
     for (series, seed, success) in
@@ -354,23 +343,7 @@ fn a_table1_of_the_variants_run_so_far_has_their_rows_only() {
     {
         write_smoke_results(dir.path(), "memory-cards", series, seed, success);
     }
-    let (ok, _, err) = dtqn(&[
-        "reproduce",
-        "table1",
-        "--scale",
-        "smoke",
-        "--seeds",
-        "2",
-        "--plot-only",
-        "--domain",
-        "memory-cards",
-        "--series",
-        "dtqn",
-        "--series",
-        "dtqn-last-only",
-        "--out",
-        out,
-    ]);
+    let (ok, _, err) = smoke_last_only_table1(out, &["memory-cards"]);
     assert!(ok, "{err}");
     let md = std::fs::read_to_string(dir.path().join("table1/table1.md")).unwrap();
     assert!(

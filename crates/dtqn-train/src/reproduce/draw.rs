@@ -11,10 +11,15 @@ use dtqn_analysis::{EvalRecord, Metric, aggregate, final_success, mean_stderr};
 use dtqn_envs::registry::title;
 use std::path::{Path, PathBuf};
 
+/// A run's evaluation log (present once the run has started).
+fn results_path(run: &PlannedRun) -> std::path::PathBuf {
+    run.dir.join(crate::trainer::files::RESULTS)
+}
+
 fn load_runs(runs: &[&PlannedRun]) -> anyhow::Result<Vec<Vec<EvalRecord>>> {
     runs.iter()
         .map(|r| {
-            let path = r.dir.join(crate::trainer::files::RESULTS);
+            let path = results_path(r);
             if !path.exists() {
                 bail!("{}: no results (run it first, or drop --plot-only)", path.display());
             }
@@ -143,7 +148,7 @@ fn ablation_table(spec: &FigureSpec, runs: &[PlannedRun]) -> anyhow::Result<Tabl
                 runs.iter().filter(|r| r.domain == d && r.series == s).collect();
             // A cell none of whose runs has started says so (a table of what has been run so
             // far); a cell with some of its runs missing is an error, as for the figures.
-            if of.iter().all(|r| !r.dir.join(crate::trainer::files::RESULTS).exists()) {
+            if of.iter().all(|r| !results_path(r).exists()) {
                 cells.push(NOT_RUN.into());
                 continue;
             }
