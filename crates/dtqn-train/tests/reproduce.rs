@@ -1,5 +1,5 @@
 //! `dtqn reproduce`: plans for every id, a small figure end to end (runs, skip on re-run,
-//! aggregated CSV, images, table), Slurm emission.
+//! aggregated CSV, images, table), runs made with other settings refused, Slurm emission.
 
 use dtqn_train::device::DeviceChoice;
 use dtqn_train::reproduce::{IDS, Scale, figure, plan};
@@ -353,6 +353,54 @@ fn a_table1_of_the_variants_run_so_far_has_their_rows_only() {
     assert!(md.contains("|  | None | 10.0 ± 10.0 | 10.00 |"), "{md}");
     // No row for a variant that was not asked for, and no section without one.
     assert!(!md.contains("Gate") && !md.contains("Positional") && !md.contains("NaN"), "{md}");
+}
+
+/// Writes a finished run with `config` into `dir` (results from [`write_smoke_results`]).
+fn write_finished_run(out: &Path, dir: &Path, config: &dtqn_train::config::RunConfig) {
+    write_smoke_results(out, "hallway", "dtqn", 1, 1.0);
+    std::fs::write(dir.join("config.toml"), config.to_toml()).unwrap();
+    std::fs::write(dir.join("finished.json"), format!("{{\"steps\": {}}}", config.steps)).unwrap();
+}
+
+#[test]
+fn a_run_made_with_other_settings_stops_the_plan_and_a_shorter_one_is_extended() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let runs =
+        plan(&figure("fig2").unwrap(), Scale::Smoke, 1, DeviceChoice::Flex, dir.path()).unwrap();
+    let run = runs.iter().find(|r| r.domain == "hallway" && r.series.key() == "dtqn").unwrap();
+    let args = |mode: &'static str| {
+        let mut a = vec!["reproduce", "fig2", "--scale", "smoke", "--seeds", "1", mode];
+        a.extend(["--domain", "hallway", "--series", "dtqn", "--out", out]);
+        a
+    };
+    // Another learning rate (as after a change of the scale): refused, in every mode, and the
+    // error says which setting differs.
+    let mut other = run.config.clone();
+    other.train.lr *= 2.0;
+    write_finished_run(dir.path(), &run.dir, &other);
+    for mode in ["--plot-only", "--dry-run"] {
+        let (ok, _, err) = dtqn(&args(mode));
+        assert!(!ok, "{mode} used a run made with other settings");
+        assert!(err.contains("other settings") && err.contains("lr"), "{err}");
+        assert!(err.contains(run.dir.to_str().unwrap()), "{err}");
+    }
+    assert!(!dir.path().join("fig2").exists(), "nothing is drawn");
+    // The planned settings: finished, drawn, no estimate.
+    write_finished_run(dir.path(), &run.dir, &run.config);
+    let (ok, plan_text, err) = dtqn(&args("--dry-run"));
+    assert!(ok, "{err}");
+    assert!(plan_text.contains("(finished)") && !plan_text.contains("estimate="), "{plan_text}");
+    let (ok, _, err) = dtqn(&args("--plot-only"));
+    assert!(ok, "{err}");
+    // Fewer steps than planned: drawn as it is, and not done (a run extends it).
+    let shorter =
+        dtqn_train::config::RunConfig { steps: run.config.steps / 2, ..run.config.clone() };
+    write_finished_run(dir.path(), &run.dir, &shorter);
+    let (ok, plan_text, err) = dtqn(&args("--dry-run"));
+    assert!(ok, "{err}");
+    assert!(!plan_text.contains("(finished)") && plan_text.contains("estimate="), "{plan_text}");
+    assert!(dtqn(&args("--plot-only")).0);
 }
 
 #[test]

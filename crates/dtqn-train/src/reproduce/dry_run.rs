@@ -3,7 +3,7 @@
 
 use super::ReproduceOptions;
 use super::catalogue::FigureSpec;
-use super::runner::{PlannedRun, is_finished};
+use super::runner::{PlannedRun, is_done};
 use crate::config::{ExplorationConfig, ResolvedConfig, RunConfig};
 use crate::schedule::Epsilon;
 
@@ -53,7 +53,7 @@ pub(super) fn dry_run(
         }
         for r in runs {
             let c = &r.config;
-            let finished = is_finished(&r.dir);
+            let finished = is_done(r);
             let new = seen.insert(r.dir.clone()) && !finished;
             unfinished += usize::from(new);
             let mut estimate = String::new();

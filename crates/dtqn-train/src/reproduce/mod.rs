@@ -3,7 +3,8 @@
 //! A figure id expands to a plan of runs (domain × network/variant × seed) at a scale; each run
 //! is an independent `dtqn train` process with its resolved config, in a directory keyed by
 //! scale, domain, series and seed, so figures share runs and a re-run skips finished runs and
-//! resumes interrupted ones from their checkpoints. Then the figure is drawn from what the runs
+//! resumes interrupted ones from their checkpoints; a directory holding a run made with other
+//! settings stops the plan before anything runs or is drawn. Then the figure is drawn from what the runs
 //! wrote.
 
 //!
@@ -80,6 +81,9 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
             runs.truncate(n);
         }
         plans.push(runs);
+    }
+    for runs in &plans {
+        runner::check_settings(runs)?;
     }
     if o.dry_run {
         return dry_run(&specs, &plans, o);

@@ -65,6 +65,66 @@ pub(crate) fn is_finished(dir: &Path) -> bool {
     dir.join(crate::trainer::files::FINISHED).exists()
 }
 
+/// Whether `run` is done: finished with the planned settings. A finished run that asked for
+/// fewer steps is not ([`check_settings`] lets only that difference through; `dtqn train
+/// --resume` extends it).
+pub(crate) fn is_done(run: &PlannedRun) -> bool {
+    is_finished(&run.dir) && stored_config(&run.dir).ok().flatten().as_ref() == Some(&run.config)
+}
+
+/// The configuration a run directory's `config.toml` holds, if it has one.
+fn stored_config(dir: &Path) -> anyhow::Result<Option<RunConfig>> {
+    let path = dir.join(crate::trainer::files::CONFIG);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    RunConfig::from_toml(&text, &path.display().to_string()).map(Some)
+}
+
+/// Refuses a plan whose directories hold runs made with other settings (an earlier scale, say):
+/// resuming would fail, and drawing would put their curves under this plan's name. A finished
+/// run with fewer steps than planned passes (it is extended). Nothing is changed; the error
+/// names each such run and its first differing setting.
+pub fn check_settings(runs: &[PlannedRun]) -> anyhow::Result<()> {
+    let mut stale = Vec::new();
+    for r in runs {
+        let finished = is_finished(&r.dir);
+        let Some(stored) = stored_config(&r.dir)? else {
+            if finished {
+                stale.push(format!("{} (finished, but has no config.toml)", r.dir.display()));
+            }
+            continue;
+        };
+        if stored == r.config || crate::trainer::extension_of(&stored, &r.config).is_some() {
+            continue;
+        }
+        let (old, new) = (stored.to_toml(), r.config.to_toml());
+        let differs = new
+            .lines()
+            .zip(old.lines())
+            .find(|(n, o)| n != o)
+            .map_or_else(String::new, |(n, o)| format!(": `{o}`, planned `{n}`"));
+        stale.push(format!("{}{differs}", r.dir.display()));
+    }
+    if stale.is_empty() {
+        return Ok(());
+    }
+    let shown = stale.len().min(5);
+    bail!(
+        "{} run directories of this plan hold runs made with other settings; nothing was run \
+         or drawn. Move them aside (or choose another --out) and run again:\n  {}{}",
+        stale.len(),
+        stale[..shown].join("\n  "),
+        if stale.len() > shown {
+            format!("\n  … and {} more", stale.len() - shown)
+        } else {
+            String::new()
+        }
+    )
+}
+
 /// A run that wrote results but was stopped before its first checkpoint: it cannot be resumed,
 /// so it is started again.
 fn stopped_before_first_checkpoint(dir: &Path) -> bool {
@@ -73,12 +133,12 @@ fn stopped_before_first_checkpoint(dir: &Path) -> bool {
 }
 
 /// Runs every unfinished run, `jobs` at a time, as `dtqn train` child processes (the current
-/// executable). Finished runs are skipped; interrupted ones resume from their checkpoints, and
+/// executable). Finished runs are skipped (those with fewer steps than planned are extended); interrupted ones resume from their checkpoints, and
 /// those stopped before their first checkpoint start again, their files moved into an
 /// `archive-N` folder of the run directory (nothing is deleted).
 pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<()> {
     let exe = std::env::current_exe().context("locating the dtqn executable")?;
-    let todo: Vec<&PlannedRun> = runs.iter().filter(|r| !is_finished(&r.dir)).collect();
+    let todo: Vec<&PlannedRun> = runs.iter().filter(|r| !is_done(r)).collect();
     let skipped = runs.len() - todo.len();
     if !quiet {
         eprintln!(

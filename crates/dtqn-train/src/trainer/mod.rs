@@ -639,7 +639,7 @@ pub(crate) fn archive_run(out: &Path) -> anyhow::Result<Option<std::path::PathBu
 /// `stored` run to `requested.steps` when `requested` differs from it only by more steps (and the
 /// ε duration, which a config derives from the steps when it does not set it: the run keeps its
 /// own).
-fn extension_of(stored: &RunConfig, requested: &RunConfig) -> Option<RunConfig> {
+pub(crate) fn extension_of(stored: &RunConfig, requested: &RunConfig) -> Option<RunConfig> {
     let mut same = requested.clone();
     same.steps = stored.steps;
     same.exploration.duration = stored.exploration.duration;
