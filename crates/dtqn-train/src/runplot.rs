@@ -39,6 +39,28 @@ fn label_of(cfg: &RunConfig) -> String {
     if v.is_empty() { label } else { format!("DTQN ({})", v.join(", ")) }
 }
 
+/// Runs of one domain and label that differ in more than their seed (another lr, depth, …) are
+/// not one series: each such label gets the settings that set its runs apart, as
+/// `DTQN [lr = 0.0001]` beside `DTQN [lr = 0.0003]`.
+fn distinguish_settings(runs: &mut [(String, RunConfig, Vec<EvalRecord>)]) {
+    let settings = |c: &RunConfig| RunConfig { seed: 0, ..c.clone() }.to_toml();
+    let keys: Vec<(String, String)> =
+        runs.iter().map(|(l, c, _)| (format!("{}\0{l}", c.env.name), settings(c))).collect();
+    for (i, (label, _, _)) in runs.iter_mut().enumerate() {
+        let (group, mine) = &keys[i];
+        let others: Vec<&str> = keys
+            .iter()
+            .filter(|(g, t)| g == group && t != mine)
+            .flat_map(|(_, t)| t.lines())
+            .collect();
+        if others.is_empty() {
+            continue;
+        }
+        let own: Vec<&str> = mine.lines().filter(|l| !others.contains(l)).take(3).collect();
+        label.push_str(&format!(" [{}]", own.join("; ")));
+    }
+}
+
 /// The step cap of an evaluation episode in the run `cfg` describes.
 fn eval_cap(cfg: &RunConfig) -> f64 {
     match cfg.env.time_limit {
@@ -66,7 +88,7 @@ pub fn plot_runs(
     if dirs.is_empty() && references.is_empty() {
         bail!("nothing to plot: name run directories and/or --reference files");
     }
-    let mut groups: BTreeMap<String, BTreeMap<String, Side>> = BTreeMap::new();
+    let mut runs = Vec::new();
     for dir in dirs {
         let path = dir.join(crate::trainer::files::CONFIG);
         let text = std::fs::read_to_string(&path)
@@ -74,7 +96,11 @@ pub fn plot_runs(
         let cfg = RunConfig::from_toml(&text, &path.display().to_string())?;
         let results = dir.join(crate::trainer::files::RESULTS);
         let log: Vec<EvalRecord> = dtqn_analysis::read_eval_log(&results, false)?;
-        let mut label = label_of(&cfg);
+        runs.push((label_of(&cfg), cfg, log));
+    }
+    distinguish_settings(&mut runs);
+    let mut groups: BTreeMap<String, BTreeMap<String, Side>> = BTreeMap::new();
+    for (mut label, cfg, log) in runs {
         if !references.is_empty() {
             label.push_str(" (dtqn-rs)");
         }
@@ -189,4 +215,37 @@ fn milestone_rows(table: &mut String, domain: &str, side: &Side) {
         reached(|m| m.first_mean_025),
         reached(|m| m.first_mean_05),
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_of_one_label_with_other_settings_are_told_apart() {
+        let base = crate::config::paper_config("hallway").unwrap();
+        let with = |seed, lr| {
+            let mut c = RunConfig { seed, ..base.clone() };
+            c.train.lr = lr;
+            (label_of(&c), c, Vec::new())
+        };
+        let mut drqn = with(1, 3e-4);
+        drqn.1.model = ModelKind::Drqn;
+        drqn.0 = label_of(&drqn.1);
+        let mut runs = vec![with(1, 3e-4), with(2, 3e-4), with(1, 1e-4), drqn];
+        distinguish_settings(&mut runs);
+        let labels: Vec<&str> = runs.iter().map(|r| r.0.as_str()).collect();
+        assert_eq!(
+            labels,
+            ["DTQN [lr = 0.0003]", "DTQN [lr = 0.0003]", "DTQN [lr = 0.0001]", "DRQN"]
+        );
+        // Seeds alone set nothing apart.
+        let mut same = vec![with(1, 3e-4), with(2, 3e-4)];
+        distinguish_settings(&mut same);
+        assert!(
+            same.iter().all(|r| r.0 == "DTQN"),
+            "{:?}",
+            same.iter().map(|r| &r.0).collect::<Vec<_>>()
+        );
+    }
 }
