@@ -4,13 +4,12 @@
 //! is an independent `dtqn train` process with its resolved config, in a directory keyed by
 //! scale, domain, series and seed, so figures share runs and a re-run skips finished runs and
 //! resumes interrupted ones from their checkpoints; a directory holding a run made with other
-//! settings stops the plan before anything runs or is drawn. Then the figure is drawn from what the runs
-//! wrote.
-
+//! settings stops the plan before anything runs or is drawn. Then the figure is drawn from
+//! what the runs wrote.
 //!
-//! Files: [`catalogue`] (what each id draws), [`runner`] (the plan and the processes),
-//! [`draw`] (figures and tables from the runs' files), [`dry_run`] (the plan's estimated time);
-//! the scales are in [`crate::scale`].
+//! Files: [`catalogue`] (what each id draws), [`runner`] (the plan, its settings check and the
+//! processes), [`draw`] (figures and tables from the runs' files), [`dry_run`] (the plan's
+//! estimated time); the scales are in [`crate::scale`].
 
 pub mod catalogue;
 pub mod draw;
