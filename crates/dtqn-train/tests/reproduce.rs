@@ -401,6 +401,10 @@ fn a_run_made_with_other_settings_stops_the_plan_and_a_shorter_one_is_extended()
     assert!(ok, "{err}");
     assert!(!plan_text.contains("(finished)") && plan_text.contains("estimate="), "{plan_text}");
     assert!(dtqn(&args("--plot-only")).0);
+    // Unfinished with fewer steps: it could only resume as it started, so it is refused too.
+    std::fs::remove_file(run.dir.join("finished.json")).unwrap();
+    let (ok, _, err) = dtqn(&args("--dry-run"));
+    assert!(!ok && err.contains("other settings") && err.contains("steps"), "{err}");
 }
 
 #[test]

@@ -85,7 +85,7 @@ fn stored_config(dir: &Path) -> anyhow::Result<Option<RunConfig>> {
 
 /// Refuses a plan whose directories hold runs made with other settings (an earlier scale, say):
 /// resuming would fail, and drawing would put their curves under this plan's name. A finished
-/// run with fewer steps than planned passes (it is extended). Nothing is changed; the error
+/// run with fewer steps than planned passes (it is extended); an unfinished one does not. Nothing is changed; the error
 /// names each such run and its first differing setting.
 pub fn check_settings(runs: &[PlannedRun]) -> anyhow::Result<()> {
     let mut stale = Vec::new();
@@ -97,15 +97,16 @@ pub fn check_settings(runs: &[PlannedRun]) -> anyhow::Result<()> {
             }
             continue;
         };
-        if stored == r.config || crate::trainer::extension_of(&stored, &r.config).is_some() {
+        // Only a finished run can be extended (an unfinished one must resume as it started).
+        let extends = finished && crate::trainer::extension_of(&stored, &r.config).is_some();
+        if stored == r.config || extends {
             continue;
         }
         let (old, new) = (stored.to_toml(), r.config.to_toml());
-        let differs = new
-            .lines()
-            .zip(old.lines())
-            .find(|(n, o)| n != o)
-            .map_or_else(String::new, |(n, o)| format!(": `{o}`, planned `{n}`"));
+        let differs = new.lines().zip(old.lines()).find(|(n, o)| n != o).map_or_else(
+            || ": its config.toml differs from the plan".to_string(),
+            |(n, o)| format!(": `{o}`, planned `{n}`"),
+        );
         stale.push(format!("{}{differs}", r.dir.display()));
     }
     if stale.is_empty() {
@@ -133,9 +134,10 @@ fn stopped_before_first_checkpoint(dir: &Path) -> bool {
 }
 
 /// Runs every unfinished run, `jobs` at a time, as `dtqn train` child processes (the current
-/// executable). Finished runs are skipped (those with fewer steps than planned are extended); interrupted ones resume from their checkpoints, and
-/// those stopped before their first checkpoint start again, their files moved into an
-/// `archive-N` folder of the run directory (nothing is deleted).
+/// executable). Finished runs are skipped (those with fewer steps than planned are extended);
+/// interrupted ones resume from their checkpoints, and those stopped before their first
+/// checkpoint start again, their files moved into an `archive-N` folder of the run directory
+/// (nothing is deleted).
 pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<()> {
     let exe = std::env::current_exe().context("locating the dtqn executable")?;
     let todo: Vec<&PlannedRun> = runs.iter().filter(|r| !is_done(r)).collect();
