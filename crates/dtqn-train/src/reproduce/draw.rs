@@ -12,7 +12,7 @@ use dtqn_envs::registry::title;
 use std::path::{Path, PathBuf};
 
 /// A run's evaluation log (present once the run has started).
-fn results_path(run: &PlannedRun) -> std::path::PathBuf {
+fn results_path(run: &PlannedRun) -> PathBuf {
     run.dir.join(crate::trainer::files::RESULTS)
 }
 

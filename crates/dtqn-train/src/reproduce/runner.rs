@@ -85,8 +85,8 @@ fn stored_config(dir: &Path) -> anyhow::Result<Option<RunConfig>> {
 
 /// Refuses a plan whose directories hold runs made with other settings (an earlier scale, say):
 /// resuming would fail, and drawing would put their curves under this plan's name. A finished
-/// run with fewer steps than planned passes (it is extended); an unfinished one does not. Nothing is changed; the error
-/// names each such run and its first differing setting.
+/// run with fewer steps than planned passes (it is extended); an unfinished one does not.
+/// Nothing is changed; the error names each such run and its first differing setting.
 pub fn check_settings(runs: &[PlannedRun]) -> anyhow::Result<()> {
     let mut stale = Vec::new();
     for r in runs {
