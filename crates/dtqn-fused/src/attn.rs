@@ -18,6 +18,7 @@ pub(crate) fn host_copy(net: &Attn) -> Result<HostDtqn, &'static str> {
         embedding: HostEmbedding::new(&net.embedding),
         position: host_position(&net.position),
         layers: vec![HostLayer::bare(&net.attention, &net.ffn1, &net.ffn2)],
+        gates: Vec::new(),
         output: HostOutput::Linear(HostLinear::new(&net.to_actions)),
         heads: net.attention.n_heads,
         order: LayerOrder::IdentityMap,

@@ -1,13 +1,15 @@
 //! DTQN's forward and backward passes written out by hand on host buffers, and ATTN's: its
 //! block is DTQN's identity-map block without the two LayerNorms, followed by one linear layer
 //! instead of the final LayerNorm and the two-layer head (`crate::attn` makes the host copy).
+//! The GRU-type combine gates, where a DTQN has them, are `crate::gate`'s.
 
 use crate::HostNet;
 use crate::attn16;
+use crate::gate::{GateCache, HostGate};
 use crate::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostLinear, HostParam};
 use crate::kernels::{
     Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
-    relu_mask, relu_masked, relu_masked_bias,
+    relu, relu_mask, relu_masked, relu_masked_bias,
 };
 use burn::nn::{LayerNorm, Linear};
 use dtqn_model::Dtqn;
@@ -106,6 +108,9 @@ pub(crate) struct HostDtqn {
     /// The position table and whether it is trained.
     pub(crate) position: Option<(HostParam, bool)>,
     pub(crate) layers: Vec<HostLayer>,
+    /// The GRU-type gates (attention, FFN) of each layer, empty for the residual combine; the
+    /// last pair serves the layers beyond it (one shared pair in the reference).
+    pub(crate) gates: Vec<(HostGate, HostGate)>,
     pub(crate) output: HostOutput,
     pub(crate) heads: usize,
     /// The blocks' order (ATTN's block: `IdentityMap` without LayerNorms).
@@ -134,6 +139,9 @@ struct LayerCache {
     ln2: Option<NormCache>,
     h1: Buf,
     f: Buf,
+    /// The two gates' caches (attention, FFN) where the combine is gated; `ao` and `f` then
+    /// hold the biased outputs.
+    gates: Option<(GateCache, GateCache)>,
 }
 
 pub(crate) struct Cache {
@@ -153,8 +161,10 @@ impl HostDtqn {
         if net.dropout.prob != 0.0 || net.layers.iter().any(|l| l.dropout.prob != 0.0) {
             return Err("DTQN with dropout has no fused update");
         }
-        if net.gates.iter().any(|g| g.attention.gru.is_some() || g.ffn.gru.is_some()) {
-            return Err("DTQN with GRU gates has no fused update");
+        let gated =
+            |g: &dtqn_model::dtqn::GatePair| (g.attention.gru.is_some(), g.ffn.gru.is_some());
+        if net.gates.iter().any(|g| gated(g) == (true, false) || gated(g) == (false, true)) {
+            return Err("DTQN with one gated and one residual combine has no fused update");
         }
         let order = net.layers.first().map_or(LayerOrder::PostNorm, |l| l.order);
         if net.layers.iter().any(|l| l.order != order) {
@@ -180,8 +190,16 @@ impl HostDtqn {
             })
             .collect();
         let order = net.layers.first().map_or(LayerOrder::PostNorm, |l| l.order);
+        let gates = net
+            .gates
+            .iter()
+            .filter_map(|g| {
+                Some((HostGate::new(g.attention.gru.as_ref()?), HostGate::new(g.ffn.gru.as_ref()?)))
+            })
+            .collect();
         Ok(Self {
             embedding,
+            gates,
             position,
             heads: net.layers.first().map_or(1, |l| l.attention.n_heads),
             order,
@@ -210,8 +228,8 @@ impl HostDtqn {
             }
         }
         let mut layers = Vec::with_capacity(self.layers.len());
-        for layer in &self.layers {
-            let (y, c) = self.layer_forward(layer, x, b, l, keep);
+        for (i, layer) in self.layers.iter().enumerate() {
+            let (y, c) = self.layer_forward(layer, self.gate(i), x, b, l, keep);
             layers.push(c);
             x = y;
         }
@@ -228,14 +246,29 @@ impl HostDtqn {
         (q, Cache { embedding, layers, ln_f, z, g })
     }
 
+    /// `norm(x)` and its cache, as options (for the identity map's pre-LayerNorms).
+    fn normed(norm: &HostNorm, x: &[f32], keep: bool) -> (Option<Buf>, Option<NormCache>) {
+        let (y, c) = norm.forward(x, keep);
+        (Some(y), Some(c))
+    }
+
+    /// Layer `i`'s gates, if the combine is gated.
+    fn gate(&self, i: usize) -> Option<&(HostGate, HostGate)> {
+        self.gates.get(i.min(self.gates.len().saturating_sub(1)))
+    }
+
     fn layer_forward(
         &self,
         w: &HostLayer,
+        gate: Option<&(HostGate, HostGate)>,
         x: Buf,
         b: usize,
         l: usize,
         keep: bool,
     ) -> (Buf, LayerCache) {
+        if let Some(gate) = gate {
+            return self.gated_layer_forward(w, gate, x, b, l, keep);
+        }
         match self.order {
             LayerOrder::PostNorm => {
                 let (norm1, norm2) = w.norms.as_ref().expect("post-norm blocks have LayerNorms");
@@ -250,7 +283,9 @@ impl HostDtqn {
                 let res = Residual { y: &f, bias: w.ffn2.bias() };
                 let (x2, ln2) = norm2.forward_res(&x1, Some(res), keep);
                 let (ln1, ln2) = (Some(ln1), Some(ln2));
-                (x2, LayerCache { x, n1: None, ln1, qkv, p, ctx, ao, ffn_in: x1, ln2, h1, f })
+                let ffn_in = x1;
+                let gates = None;
+                (x2, LayerCache { x, n1: None, ln1, qkv, p, ctx, ao, ffn_in, ln2, h1, f, gates })
             }
             LayerOrder::IdentityMap => {
                 // Without LayerNorms (ATTN) LN1 and LN2 are the identity.
@@ -264,9 +299,51 @@ impl HostDtqn {
                 let f = w.ffn2.forward(&h1);
                 let x2 = add_relu(&x1, &f);
                 let ffn_in = n2.unwrap_or(x1);
-                (x2, LayerCache { x, n1, ln1, qkv, p, ctx, ao, ffn_in, ln2, h1, f })
+                let gates = None;
+                (x2, LayerCache { x, n1, ln1, qkv, p, ctx, ao, ffn_in, ln2, h1, f, gates })
             }
         }
+    }
+
+    /// [`HostDtqn::layer_forward`] with GRU-type gates `g1` (attention) and `g2` (FFN) in place
+    /// of the residual: post-norm `x1 = LN1(g1(x, relu(ao)))`, `x2 = LN2(g2(x1, relu(f)))`;
+    /// identity map `x1 = g1(x, relu(ao(LN1(x))))`, `x2 = g2(x1, relu(f(LN2(x1))))`.
+    fn gated_layer_forward(
+        &self,
+        w: &HostLayer,
+        (g1, g2): &(HostGate, HostGate),
+        x: Buf,
+        b: usize,
+        l: usize,
+        keep: bool,
+    ) -> (Buf, LayerCache) {
+        let (norm1, norm2) = w.norms.as_ref().expect("a gated DTQN block has LayerNorms");
+        let post = self.order == LayerOrder::PostNorm;
+        // Pre-LayerNorms (identity map only).
+        let (n1, pre1) = if post { (None, None) } else { Self::normed(norm1, &x, keep) };
+        let qkv = w.in_proj.forward(n1.as_ref().map_or(&x[..], |n| &n[..]));
+        let (p, ctx) = self.attention(&qkv, b, l);
+        let ao = w.out_proj.forward(&ctx);
+        let (c1, gc1) = g1.forward(Buf::copy(&x), relu(&ao));
+        let (x1, ln1) = if post {
+            let (y, c) = norm1.forward(&c1, keep);
+            (y, Some(c))
+        } else {
+            (c1, pre1)
+        };
+        let (n2, pre2) = if post { (None, None) } else { Self::normed(norm2, &x1, keep) };
+        let h1 = w.ffn1.forward_act(n2.as_ref().map_or(&x1[..], |n| &n[..]), true);
+        let f = w.ffn2.forward(&h1);
+        let (c2, gc2) = g2.forward(Buf::copy(&x1), relu(&f));
+        let (x2, ln2) = if post {
+            let (y, c) = norm2.forward(&c2, keep);
+            (y, Some(c))
+        } else {
+            (c2, pre2)
+        };
+        let ffn_in = n2.unwrap_or(x1);
+        let gates = Some((gc1, gc2));
+        (x2, LayerCache { x, n1, ln1, qkv, p, ctx, ao, ffn_in, ln2, h1, f, gates })
     }
 
     /// Causal multi-head attention on packed `qkv` (`[B·L, 3d]`, q then k then v): the
@@ -372,8 +449,11 @@ impl HostDtqn {
             }
             _ => unreachable!("the cache of a forward of this network"),
         };
-        for (w, c) in self.layers.iter().zip(&cache.layers).rev() {
-            dx = self.layer_backward(w, c, dx, &mut list, b, l);
+        for (i, (w, c)) in self.layers.iter().zip(&cache.layers).enumerate().rev() {
+            dx = match self.gate(i) {
+                Some(gate) => self.gated_layer_backward(w, gate, c, dx, &mut list, b, l),
+                None => self.layer_backward(w, c, dx, &mut list, b, l),
+            };
         }
         if let Some((table, true)) = &self.position {
             let mut g = vec![0.0; table.value.len()];
@@ -454,6 +534,54 @@ impl HostDtqn {
                 dx
             }
         }
+    }
+
+    /// [`HostDtqn::layer_backward`] through [`HostDtqn::gated_layer_forward`].
+    #[allow(clippy::too_many_arguments)]
+    fn gated_layer_backward(
+        &self,
+        w: &HostLayer,
+        (g1, g2): &(HostGate, HostGate),
+        c: &LayerCache,
+        dy: Buf,
+        list: &mut GradList,
+        b: usize,
+        l: usize,
+    ) -> Buf {
+        let (norm1, norm2) = w.norms.as_ref().expect("a gated DTQN block has LayerNorms");
+        let (gc1, gc2) = c.gates.as_ref().expect("the cache of a gated forward");
+        let (ln1, ln2) = (c.ln1.as_ref().expect("LN1 cache"), c.ln2.as_ref().expect("LN2 cache"));
+        let post = self.order == LayerOrder::PostNorm;
+        // The FFN half: through LN2 (post-norm), the gate, the ReLU and the two layers.
+        let dc2 = if post { norm2.backward(&dy, ln2, list) } else { dy };
+        let (mut dx1, dyf) = g2.backward(gc2, &dc2, list);
+        let df = relu_masked(&dyf, &c.f);
+        let mut dh1 = Buf::scratch(c.h1.len());
+        w.ffn2.backward(&c.h1, &df, Some((&mut dh1, false)), list);
+        relu_mask(&mut dh1, &c.h1);
+        if post {
+            w.ffn1.backward(&c.ffn_in, &dh1, Some((&mut dx1, true)), list);
+        } else {
+            let mut dn2 = Buf::scratch(dx1.len());
+            w.ffn1.backward(&c.ffn_in, &dh1, Some((&mut dn2, false)), list);
+            norm2.backward_into(&dn2, ln2, &mut dx1, true, list);
+        }
+        // The attention half, the same way.
+        let dc1 = if post { norm1.backward(&dx1, ln1, list) } else { dx1 };
+        let (mut dx, dya) = g1.backward(gc1, &dc1, list);
+        let dao = relu_masked(&dya, &c.ao);
+        let mut dctx = Buf::scratch(dao.len());
+        w.out_proj.backward(&c.ctx, &dao, Some((&mut dctx, false)), list);
+        let dqkv = self.attention_backward(&c.qkv, &c.p, &dctx, b, l);
+        match &c.n1 {
+            None => w.in_proj.backward(&c.x, &dqkv, Some((&mut dx, true)), list),
+            Some(n1) => {
+                let mut dn1 = Buf::scratch(dx.len());
+                w.in_proj.backward(n1, &dqkv, Some((&mut dn1, false)), list);
+                norm1.backward_into(&dn1, ln1, &mut dx, true, list);
+            }
+        }
+        dx
     }
 }
 

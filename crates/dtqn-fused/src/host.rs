@@ -133,10 +133,14 @@ impl HostHead {
 pub struct GradList(Vec<(ParamId, Vec<usize>, Vec<f32>)>);
 
 impl GradList {
-    /// Adds the gradient `g` of `p`.
+    /// Adds the gradient `g` of `p`: to the one already listed for `p` where a parameter is
+    /// used more than once (DTQN's shared GRU gates), as autodiff sums its uses.
     pub fn push(&mut self, p: &HostParam, g: Vec<f32>) {
         debug_assert_eq!(p.value.len(), g.len());
-        self.0.push((p.id, p.shape.clone(), g));
+        match self.0.iter_mut().find(|(id, ..)| *id == p.id) {
+            Some((_, _, sum)) => sum.iter_mut().zip(&g).for_each(|(s, v)| *s += v),
+            None => self.0.push((p.id, p.shape.clone(), g)),
+        }
     }
 
     /// PyTorch's `clip_grad_norm_`: the global L2 norm, and every gradient scaled by

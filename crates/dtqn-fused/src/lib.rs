@@ -19,6 +19,7 @@
 //! crate: without it the autodiff update runs unchanged.
 //!
 //! Files: `dtqn.rs` and `attn16.rs` (DTQN's passes, the AVX-512 attention for 16-wide heads),
+//! `gate.rs` (DTQN's GRU-type combine gate),
 //! `attn.rs` (ATTN's host copy, which runs DTQN's passes without LayerNorms),
 //! `drqn.rs` (DRQN's), `host.rs` (host copies of burn layers, the gradient list), `kernels/`
 //! (matrix products, LayerNorm, softmax, the LSTM cell, the buffer pool).
@@ -27,6 +28,7 @@ mod attn;
 mod attn16;
 mod drqn;
 mod dtqn;
+mod gate;
 mod host;
 mod kernels;
 #[cfg(test)]

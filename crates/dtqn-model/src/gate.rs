@@ -24,12 +24,18 @@ pub enum GateKind {
 /// `out = (1 − z) ⊙ x + z ⊙ h`. Only `W_z` has a bias.
 #[derive(Module, Debug)]
 pub struct GruGate {
-    w_r: Linear,
-    u_r: Linear,
-    w_z: Linear,
-    u_z: Linear,
-    w_g: Linear,
-    u_g: Linear,
+    /// `W_r` (reset gate, on the sublayer output).
+    pub w_r: Linear,
+    /// `U_r` (reset gate, on the skip stream).
+    pub u_r: Linear,
+    /// `W_z` with the bias `b_z` (update gate, on the sublayer output).
+    pub w_z: Linear,
+    /// `U_z` (update gate, on the skip stream).
+    pub u_z: Linear,
+    /// `W_g` (candidate, on the sublayer output).
+    pub w_g: Linear,
+    /// `U_g` (candidate, on the reset skip stream `r ⊙ x`).
+    pub u_g: Linear,
 }
 
 impl GruGate {

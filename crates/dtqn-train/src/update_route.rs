@@ -137,9 +137,11 @@ mod tests {
         assert_eq!(UpdateRoute::choose(&net, &flex, true), UpdateRoute::Fused);
         let off = UpdateRoute::choose(&net, &flex, false);
         assert!(off.describe().contains("train.fused_cpu_update = false"), "{off:?}");
-        let gated = DtqnConfig { gate: GateKind::Gru, ..dtqn }.init(&spec, 1, &flex);
-        let why = UpdateRoute::choose(&gated, &flex, true).describe();
-        assert!(why.contains("autodiff (DTQN with GRU gates has no fused update)"), "{why}");
+        let gated = DtqnConfig { gate: GateKind::Gru, ..dtqn.clone() }.init(&spec, 1, &flex);
+        assert_eq!(UpdateRoute::choose(&gated, &flex, true), UpdateRoute::Fused);
+        let dropout = DtqnConfig { dropout: 0.1, ..dtqn }.init(&spec, 1, &flex);
+        let why = UpdateRoute::choose(&dropout, &flex, true).describe();
+        assert!(why.contains("autodiff (DTQN with dropout has no fused update)"), "{why}");
         let dqn = DqnConfig { d_model: 8, obs_embed_per_dim: 4 }.init(&spec, 1, &flex);
         assert!(UpdateRoute::choose(&dqn, &flex, true).describe().contains("DQN has no fused"));
         let adrqn = AdrqnConfig { d_model: 8, obs_embed_per_dim: 4, reference_batch: 2 };

@@ -1,4 +1,4 @@
-//! Update parity: the reference agents' own `train()` steps (`../shared/golden-updates`, four of
+//! Update parity: the reference agents' own `train()` steps (`../shared/golden-updates`, five of
 //! its cases carried in `tests/data/golden-updates`) replayed with the trainer's update on both
 //! update paths, and proof that the comparison fails when the update is wrong.
 
@@ -24,7 +24,8 @@ fn failed(lines: &[ParityLine]) -> Vec<String> {
 #[test]
 fn carried_update_cases_pass_on_both_paths() {
     let both = [UpdatePath::Fused, UpdatePath::Autodiff];
-    for case in ["dtqn__heavenhell", "drqn__heavenhell", "attn__gridverse", "dqn__car_flag"] {
+    let cases = ["dtqn__heavenhell", "dtqn_gru_identity__heavenhell", "drqn__heavenhell"];
+    for case in cases.into_iter().chain(["attn__gridverse", "dqn__car_flag"]) {
         let (lines, notes) = run(case, &both, Sabotage::None);
         assert!(failed(&lines).is_empty(), "{case}: {:#?}", failed(&lines));
         // 8 statistics × 3 steps, 2 gradient lines, 2 lines per parameter snapshot × 2.

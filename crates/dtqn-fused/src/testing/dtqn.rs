@@ -3,6 +3,7 @@
 use super::{Vecs, warmed_agreement};
 use crate::FusedUpdate;
 use burn::tensor::Device;
+use dtqn_model::dtqn::GateSharing;
 use dtqn_model::gate::GateKind;
 use dtqn_model::position::PositionKind;
 use dtqn_model::transformer::LayerOrder;
@@ -84,19 +85,48 @@ fn sixteen_wide_heads() {
 }
 
 #[test]
-fn gru_gates_and_dropout_fall_back_to_autodiff() {
+fn gru_gates_shared_and_per_layer_both_orders() {
+    // The reference shares one gate pair by all layers (their gradients add up); GTrXL's
+    // sharing gives each layer its own, with b_z = −2. 8- and 16-wide heads, all positions and
+    // the last only.
+    let spec = spec(ObsKind::Discrete { vocab_size: 7 });
+    for sharing in [GateSharing::SharedReference, GateSharing::PerLayerGtrxl] {
+        for order in [LayerOrder::PostNorm, LayerOrder::IdentityMap] {
+            let cfg = DtqnConfig {
+                gate: GateKind::Gru,
+                gate_sharing: sharing,
+                ..net(order, PositionKind::Learned)
+            };
+            compare(spec.clone(), cfg.clone(), config());
+            let cfg = DtqnConfig { d_model: 32, ..cfg };
+            compare(
+                spec.clone(),
+                cfg,
+                UpdateConfig { loss_positions: LossPositions::Last, ..config() },
+            );
+        }
+    }
+}
+
+#[test]
+fn gru_gates_with_clipping_and_masked_padding() {
+    let spec = InputSpec { context_len: 37, ..spec(ObsKind::Discrete { vocab_size: 7 }) };
+    let cfg =
+        DtqnConfig { gate: GateKind::Gru, ..net(LayerOrder::PostNorm, PositionKind::Learned) };
+    let config = UpdateConfig { mask_padding: true, max_grad_norm: Some(0.01), ..config() };
+    compare(spec, cfg, config);
+}
+
+#[test]
+fn dropout_falls_back_to_autodiff() {
     let spec = spec(ObsKind::Discrete { vocab_size: 7 });
     let device = Device::flex();
     let batch = Vecs::random_padded(&spec, 2, 1);
-    for cfg in [
-        DtqnConfig { gate: GateKind::Gru, ..net(LayerOrder::PostNorm, PositionKind::Learned) },
-        DtqnConfig { dropout: 0.1, ..net(LayerOrder::PostNorm, PositionKind::Learned) },
-    ] {
-        let policy = cfg.init(&spec, 1, &device.clone().autodiff());
-        let target = cfg.init(&spec, 2, &device);
-        assert!(policy.fused_td_gradients(&target, &batch.host(), &config(), &device).is_err());
-        assert!(policy.fused_support().is_err());
-    }
+    let cfg = DtqnConfig { dropout: 0.1, ..net(LayerOrder::PostNorm, PositionKind::Learned) };
+    let policy = cfg.init(&spec, 1, &device.clone().autodiff());
+    let target = cfg.init(&spec, 2, &device);
+    assert!(policy.fused_td_gradients(&target, &batch.host(), &config(), &device).is_err());
+    assert!(policy.fused_support().is_err());
 }
 
 #[test]
