@@ -252,6 +252,23 @@ impl HostDtqn {
         (Some(y), Some(c))
     }
 
+    /// What follows a gate's combine `c`: post-norm's LayerNorm (its output and cache), or in the
+    /// identity map `c` itself with the cache `pre` of the LayerNorm before the sublayer.
+    fn after_gate(
+        post: bool,
+        norm: &HostNorm,
+        c: Buf,
+        pre: Option<NormCache>,
+        keep: bool,
+    ) -> (Buf, Option<NormCache>) {
+        if post {
+            let (y, cache) = norm.forward(&c, keep);
+            (y, Some(cache))
+        } else {
+            (c, pre)
+        }
+    }
+
     /// Layer `i`'s gates, if the combine is gated.
     fn gate(&self, i: usize) -> Option<&(HostGate, HostGate)> {
         self.gates.get(i.min(self.gates.len().saturating_sub(1)))
@@ -325,22 +342,12 @@ impl HostDtqn {
         let (p, ctx) = self.attention(&qkv, b, l);
         let ao = w.out_proj.forward(&ctx);
         let (c1, gc1) = g1.forward(Buf::copy(&x), relu(&ao));
-        let (x1, ln1) = if post {
-            let (y, c) = norm1.forward(&c1, keep);
-            (y, Some(c))
-        } else {
-            (c1, pre1)
-        };
+        let (x1, ln1) = Self::after_gate(post, norm1, c1, pre1, keep);
         let (n2, pre2) = if post { (None, None) } else { Self::normed(norm2, &x1, keep) };
         let h1 = w.ffn1.forward_act(n2.as_ref().map_or(&x1[..], |n| &n[..]), true);
         let f = w.ffn2.forward(&h1);
         let (c2, gc2) = g2.forward(Buf::copy(&x1), relu(&f));
-        let (x2, ln2) = if post {
-            let (y, c) = norm2.forward(&c2, keep);
-            (y, Some(c))
-        } else {
-            (c2, pre2)
-        };
+        let (x2, ln2) = Self::after_gate(post, norm2, c2, pre2, keep);
         let ffn_in = n2.unwrap_or(x1);
         let gates = Some((gc1, gc2));
         (x2, LayerCache { x, n1, ln1, qkv, p, ctx, ao, ffn_in, ln2, h1, f, gates })
