@@ -4,8 +4,9 @@
 //!
 //! One job a file: `pool.rs` (the buffer pool every pass allocates from), `linear.rs` (matrix
 //! products, linear layers and the bias/ReLU passes around them), `layer_norm.rs`, `softmax.rs`
-//! (the exponential and the causal softmax of the attention), `lstm.rs` (the LSTM cell). This
-//! file holds what they share: the SIMD dispatch and the vectorised sums.
+//! (the exponential and the causal softmax of the attention), `lstm.rs` (the LSTM cell),
+//! `gru.rs` (the GRU-type combine gate's elementwise passes). This file holds what they share:
+//! the SIMD dispatch and the vectorised sums.
 
 use std::sync::OnceLock;
 
@@ -60,12 +61,14 @@ macro_rules! multiversion {
 }
 
 // Declared after the macro, so that the files below can use it.
+mod gru;
 mod layer_norm;
 mod linear;
 mod lstm;
 mod pool;
 mod softmax;
 
+pub use gru::*;
 pub use layer_norm::*;
 pub use linear::*;
 pub use lstm::*;
