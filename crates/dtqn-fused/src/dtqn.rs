@@ -9,7 +9,7 @@ use crate::gate::{GateCache, HostGate};
 use crate::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostLinear, HostParam};
 use crate::kernels::{
     Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
-    relu, relu_mask, relu_masked, relu_masked_bias,
+    relu_mask, relu_masked, relu_masked_bias,
 };
 use burn::nn::{LayerNorm, Linear};
 use dtqn_model::Dtqn;
@@ -140,7 +140,7 @@ struct LayerCache {
     h1: Buf,
     f: Buf,
     /// The two gates' caches (attention, FFN) where the combine is gated; `ao` and `f` then
-    /// hold the biased outputs.
+    /// hold the biased outputs after their ReLU (the gates' inputs).
     gates: Option<(GateCache, GateCache)>,
 }
 
@@ -161,9 +161,7 @@ impl HostDtqn {
         if net.dropout.prob != 0.0 || net.layers.iter().any(|l| l.dropout.prob != 0.0) {
             return Err("DTQN with dropout has no fused update");
         }
-        let gated =
-            |g: &dtqn_model::dtqn::GatePair| (g.attention.gru.is_some(), g.ffn.gru.is_some());
-        if net.gates.iter().any(|g| gated(g) == (true, false) || gated(g) == (false, true)) {
+        if net.gates.iter().any(|g| g.attention.gru.is_some() != g.ffn.gru.is_some()) {
             return Err("DTQN with one gated and one residual combine has no fused update");
         }
         let order = net.layers.first().map_or(LayerOrder::PostNorm, |l| l.order);
@@ -229,7 +227,10 @@ impl HostDtqn {
         }
         let mut layers = Vec::with_capacity(self.layers.len());
         for (i, layer) in self.layers.iter().enumerate() {
-            let (y, c) = self.layer_forward(layer, self.gate(i), x, b, l, keep);
+            let (y, c) = match self.gate(i) {
+                Some(gate) => self.gated_layer_forward(layer, gate, x, b, l, keep),
+                None => self.layer_forward(layer, x, b, l, keep),
+            };
             layers.push(c);
             x = y;
         }
@@ -277,15 +278,11 @@ impl HostDtqn {
     fn layer_forward(
         &self,
         w: &HostLayer,
-        gate: Option<&(HostGate, HostGate)>,
         x: Buf,
         b: usize,
         l: usize,
         keep: bool,
     ) -> (Buf, LayerCache) {
-        if let Some(gate) = gate {
-            return self.gated_layer_forward(w, gate, x, b, l, keep);
-        }
         match self.order {
             LayerOrder::PostNorm => {
                 let (norm1, norm2) = w.norms.as_ref().expect("post-norm blocks have LayerNorms");
@@ -340,13 +337,13 @@ impl HostDtqn {
         let (n1, pre1) = if post { (None, None) } else { Self::normed(norm1, &x, keep) };
         let qkv = w.in_proj.forward(n1.as_ref().map_or(&x[..], |n| &n[..]));
         let (p, ctx) = self.attention(&qkv, b, l);
-        let ao = w.out_proj.forward(&ctx);
-        let (c1, gc1) = g1.forward(Buf::copy(&x), relu(&ao));
+        let ao = w.out_proj.forward_act(&ctx, true);
+        let (c1, gc1) = g1.forward(Buf::copy(&x), Buf::copy(&ao));
         let (x1, ln1) = Self::after_gate(post, norm1, c1, pre1, keep);
         let (n2, pre2) = if post { (None, None) } else { Self::normed(norm2, &x1, keep) };
         let h1 = w.ffn1.forward_act(n2.as_ref().map_or(&x1[..], |n| &n[..]), true);
-        let f = w.ffn2.forward(&h1);
-        let (c2, gc2) = g2.forward(Buf::copy(&x1), relu(&f));
+        let f = w.ffn2.forward_act(&h1, true);
+        let (c2, gc2) = g2.forward(Buf::copy(&x1), Buf::copy(&f));
         let (x2, ln2) = Self::after_gate(post, norm2, c2, pre2, keep);
         let ffn_in = n2.unwrap_or(x1);
         let gates = Some((gc1, gc2));

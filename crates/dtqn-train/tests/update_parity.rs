@@ -24,8 +24,13 @@ fn failed(lines: &[ParityLine]) -> Vec<String> {
 #[test]
 fn carried_update_cases_pass_on_both_paths() {
     let both = [UpdatePath::Fused, UpdatePath::Autodiff];
-    let cases = ["dtqn__heavenhell", "dtqn_gru_identity__heavenhell", "drqn__heavenhell"];
-    for case in cases.into_iter().chain(["attn__gridverse", "dqn__car_flag"]) {
+    for case in [
+        "dtqn__heavenhell",
+        "dtqn_gru_identity__heavenhell",
+        "drqn__heavenhell",
+        "attn__gridverse",
+        "dqn__car_flag",
+    ] {
         let (lines, notes) = run(case, &both, Sabotage::None);
         assert!(failed(&lines).is_empty(), "{case}: {:#?}", failed(&lines));
         // 8 statistics × 3 steps, 2 gradient lines, 2 lines per parameter snapshot × 2.

@@ -234,17 +234,6 @@ multiversion! {
 }
 
 multiversion! {
-    /// `relu(x)` as a new buffer.
-    pub fn relu(x: &[f32]) -> Buf {
-        let mut out = Buf::scratch(x.len());
-        for (o, x) in out.iter_mut().zip(x) {
-            *o = x.max(0.0);
-        }
-        out
-    }
-}
-
-multiversion! {
     /// `out = x + relu(y)`.
     pub fn add_relu(x: &[f32], y: &[f32]) -> Buf {
         let mut out = Buf::scratch(x.len());
