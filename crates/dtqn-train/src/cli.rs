@@ -359,6 +359,10 @@ struct EvalArgs {
     /// Backend [default: the run's].
     #[arg(long, value_enum)]
     device: Option<DeviceChoice>,
+    /// Print every step first: episode, step, the observation acted on, the Q-values, the
+    /// greedy action and the reward (to see where a policy loops).
+    #[arg(long)]
+    trace: bool,
 }
 
 /// Resolves `dtqn train` flags into a config and a run directory.
@@ -482,7 +486,7 @@ fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     let seed = args.seed.unwrap_or(cfg.seed);
     let o = with_network(
         &NetworkChoice::of(&cfg),
-        EvalJob { cfg: &cfg, weights: policy.weights, episodes, seed },
+        EvalJob { cfg: &cfg, weights: policy.weights, episodes, seed, trace: args.trace },
     )?;
     match policy.step_done {
         Some(step) => println!("checkpoint: {} (after step {step})", path.display()),
@@ -726,6 +730,7 @@ struct EvalJob<'a> {
     weights: Vec<u8>,
     episodes: usize,
     seed: u64,
+    trace: bool,
 }
 
 impl WithNetwork for EvalJob<'_> {
@@ -742,6 +747,8 @@ impl WithNetwork for EvalJob<'_> {
         let spec = input_spec(env.as_ref(), cfg.train.context_len);
         let net = trainer::load_module(net_cfg.init(&spec, cfg.seed, &device), self.weights)?;
         let cap = cfg.eval.max_steps_without_limit.unwrap_or(5_000);
-        evaluate(&net, env.as_mut(), self.episodes, cap, Some(self.seed), &device)
+        let mut stdout = std::io::stdout().lock();
+        let trace = self.trace.then_some(&mut stdout as &mut dyn std::io::Write);
+        evaluate(&net, env.as_mut(), self.episodes, cap, Some(self.seed), &device, trace)
     }
 }

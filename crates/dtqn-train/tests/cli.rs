@@ -125,6 +125,40 @@ fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
     assert!(stdout.contains("success_rate: "), "{stdout}");
     let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
     assert!(config.contains("time_limit = 0") && config.contains("duration = 3"), "{config}");
+    // --trace: one line per step, each with the greedy action of its own Q-values; the same
+    // evaluation as without it.
+    let (ok, traced, err) = dtqn(&["eval", "--checkpoint", out_s, "--episodes", "4", "--trace"]);
+    assert!(ok, "{err}");
+    let steps: Vec<&str> = traced.lines().filter(|l| l.starts_with("episode ")).collect();
+    let summary: Vec<&str> = traced.lines().filter(|l| !l.starts_with("episode ")).collect();
+    assert_eq!(summary, stdout.lines().collect::<Vec<_>>(), "{traced}");
+    let length: f64 = field(&stdout, "episode_length: ").parse().unwrap();
+    assert_eq!(steps.len() as f64, length * 4.0, "{traced}");
+    let mut last_episode = 0;
+    for line in &steps {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let episode: usize = words[1].parse().unwrap();
+        assert!(episode == last_episode || episode == last_episode + 1, "{line}");
+        last_episode = episode;
+        let q_at = words.iter().position(|w| *w == "q").unwrap();
+        let action_at = words.iter().position(|w| *w == "action").unwrap();
+        let q: Vec<f32> = words[q_at + 1..action_at]
+            .iter()
+            .map(|w| w.trim_matches(|c| c == '[' || c == ']').parse().unwrap())
+            .collect();
+        let action: usize = words[action_at + 1].parse().unwrap();
+        let best = q.iter().cloned().fold(f32::MIN, f32::max);
+        assert_eq!(q[action], best, "{line}");
+    }
+    assert_eq!(last_episode, 4);
+    assert!(
+        steps.iter().filter(|l| l.ends_with("terminated") || l.ends_with("truncated")).count() == 4
+    );
+}
+
+/// The value after `key` on its line of `text`.
+fn field<'a>(text: &'a str, key: &str) -> &'a str {
+    text.lines().find_map(|l| l.strip_prefix(key)).unwrap_or_else(|| panic!("no {key} in {text}"))
 }
 
 #[test]

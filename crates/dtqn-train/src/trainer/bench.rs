@@ -166,6 +166,7 @@ impl<N: FusedUpdate> Loop<N> {
                 self.cfg.eval_step_cap(),
                 Some(self.cfg.seed),
                 &self.device,
+                None,
             )?;
             Some(start.elapsed().as_secs_f64())
         } else {

@@ -135,6 +135,8 @@ pub struct EvalOutcome {
 /// Runs `episodes` greedy episodes of `net` on `env` (REFERENCE-BEHAVIOUR §4.7), then resets
 /// `env` once more as the reference does. The first reset uses `first_seed` when given.
 /// Success: the last step's `is_success`, or a return > 0 (summed in f64, in step order).
+/// With `trace`, one line per step is written there: the episode and step (from 1), the
+/// observation the network acted on, its Q-values, the action taken and the reward.
 pub fn evaluate<N: QNetwork>(
     net: &N,
     env: &mut dyn Environment,
@@ -142,15 +144,17 @@ pub fn evaluate<N: QNetwork>(
     cap_without_limit: u64,
     mut first_seed: Option<u64>,
     device: &Device,
+    mut trace: Option<&mut dyn std::io::Write>,
 ) -> anyhow::Result<EvalOutcome> {
     let k = net.context_len();
     let obs_dim = env.spec().observation.dim();
     let cap = env.spec().max_episode_steps.map_or(cap_without_limit, u64::from);
     let (mut successes, mut total_return, mut total_len) = (0usize, 0.0f64, 0u64);
-    for _ in 0..episodes {
+    for episode in 1..=episodes {
         let first = env.reset(first_seed.take());
         let mut history = Vec::new();
         push_history(&mut history, &to_f32(&first), k);
+        let mut obs = first;
         let mut ret = 0.0f64;
         let mut last_success = None;
         let mut len = 0;
@@ -164,10 +168,27 @@ pub fn evaluate<N: QNetwork>(
             ret += step.reward;
             last_success = step.success;
             len += 1;
+            if let Some(out) = trace.as_deref_mut() {
+                let end = if step.terminated {
+                    " terminated"
+                } else if step.done() {
+                    " truncated"
+                } else {
+                    ""
+                };
+                writeln!(
+                    out,
+                    "episode {episode} step {len} obs {} q {} action {a} reward {}{end}",
+                    list(&obs),
+                    list(&q),
+                    step.reward
+                )?;
+            }
             if step.done() {
                 break;
             }
             push_history(&mut history, &to_f32(&step.observation), k);
+            obs = step.observation;
         }
         successes += usize::from(last_success == Some(true) || ret > 0.0);
         total_return += ret;
@@ -181,6 +202,18 @@ pub fn evaluate<N: QNetwork>(
         mean_return: total_return / n,
         mean_length: total_len as f64 / n,
     })
+}
+
+/// `[a b c]`: whole numbers as they are (observations), others to 4 decimals (Q-values).
+fn list<T: Copy + Into<f64>>(values: &[T]) -> String {
+    let parts: Vec<String> = values
+        .iter()
+        .map(|&v| {
+            let v: f64 = v.into();
+            if v.fract() == 0.0 { format!("{v}") } else { format!("{v:.4}") }
+        })
+        .collect();
+    format!("[{}]", parts.join(" "))
 }
 
 /// Adam's `(β1, β2)`: burn's defaults, which are PyTorch's.
@@ -381,6 +414,7 @@ impl<N: FusedUpdate> Loop<N> {
             cap,
             seed,
             &self.device,
+            None,
         )?;
         let hours = self.hours();
         let [ms, mr, ml] = &mut self.eval_means;
