@@ -1,15 +1,16 @@
-//! One full fused training update of DTQN and of DRQN in the paper's Gridverse configuration
-//! (batch 32, k 50, d_model 128, DTQN with 8 heads and 2 layers, 6-integer observations, 6
-//! actions): the two target-side forwards, the policy forward, the loss, the backward, the
-//! global-norm clip and the Adam step, as the trainer runs them on burn-flex. The autodiff
-//! update of the same networks is timed by `cargo bench -p dtqn-model` (DTQN) and
-//! `cargo bench -p dtqn-baselines` (DRQN). Run: `cargo bench -p dtqn-fused`.
+//! One full fused training update of DTQN, DRQN, ADRQN and DARQN in the paper's Gridverse
+//! configuration (batch 32, k 50, d_model 128, DTQN with 8 heads and 2 layers, 6-integer
+//! observations, 6 actions): the two target-side forwards, the policy forward, the loss, the
+//! backward, the global-norm clip and the Adam step, as the trainer runs them on burn-flex. The
+//! autodiff update of the same networks is timed by `cargo bench -p dtqn-model` (DTQN) and
+//! `cargo bench -p dtqn-baselines` (DRQN); `dtqn bench` with `train.fused_cpu_update = false`
+//! times either route in the real loop. Run: `cargo bench -p dtqn-fused`.
 
 use burn::module::Module;
 use burn::optim::AdamConfig;
 use burn::tensor::{Device, Tensor};
 use criterion::{Criterion, criterion_main};
-use dtqn_baselines::DrqnConfig;
+use dtqn_baselines::{AdrqnConfig, DarqnConfig, DarqnInput, DrqnConfig};
 use dtqn_fused::{FusedUpdate, HostBatch};
 use dtqn_model::update::{LossPositions, TdBatch, UpdateConfig, apply_gradients};
 use dtqn_model::{DtqnConfig, InputSpec, QNetworkConfig};
@@ -80,6 +81,10 @@ where
 fn bench(c: &mut Criterion) {
     time_update(c, "dtqn_gridverse", DtqnConfig::default());
     time_update(c, "drqn_gridverse", DrqnConfig { d_model: 128, obs_embed_per_dim: 8 });
+    let adrqn = AdrqnConfig { d_model: 128, obs_embed_per_dim: 8, reference_batch: B };
+    time_update(c, "adrqn_gridverse", adrqn);
+    let darqn = DarqnConfig { d_model: 128, obs_embed_per_dim: 8, input: DarqnInput::Weights };
+    time_update(c, "darqn_gridverse", darqn);
 }
 
 #[allow(missing_docs)]

@@ -3,7 +3,6 @@
 //! instead of the final LayerNorm and the two-layer head (`crate::attn` makes the host copy).
 //! The GRU-type combine gates, where a DTQN has them, are `crate::gate`'s.
 
-use crate::HostNet;
 use crate::attn16;
 use crate::gate::{GateCache, HostGate};
 use crate::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostLinear, HostParam};
@@ -11,6 +10,7 @@ use crate::kernels::{
     Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
     relu_mask, relu_masked, relu_masked_bias,
 };
+use crate::{HostNet, Inputs};
 use burn::nn::{LayerNorm, Linear};
 use dtqn_model::Dtqn;
 use dtqn_model::attention::CausalSelfAttention;
@@ -592,8 +592,8 @@ impl HostDtqn {
 impl HostNet for HostDtqn {
     type Cache = Cache;
 
-    fn forward(&self, obs: &[f32], _: &[f32], b: usize, l: usize, keep: bool) -> (Buf, Cache) {
-        self.run(obs, b, l, keep)
+    fn forward(&self, x: Inputs<'_>, b: usize, l: usize, keep: bool) -> (Buf, Cache) {
+        self.run(x.obs, b, l, keep)
     }
 
     fn backward(&self, cache: &Cache, dq: &[f32], _: &[f32], b: usize, l: usize) -> GradList {

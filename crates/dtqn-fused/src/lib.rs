@@ -1,5 +1,6 @@
-//! The fused CPU training update: the TD-loss gradients of DTQN, ATTN and DRQN on burn-flex, computed
-//! by hand-written forward and backward passes over host buffers instead of burn's autodiff.
+//! The fused CPU training update: the TD-loss gradients of DTQN, ATTN and the LSTM baselines
+//! (DRQN, ADRQN, DARQN) on burn-flex, computed by hand-written forward and backward passes over
+//! host buffers instead of burn's autodiff.
 //!
 //! burn's autodiff runs a DTQN update as a few hundred separate tensor operations; on one CPU
 //! core the matrix products run near the core's peak, but the elementwise passes between them
@@ -21,7 +22,8 @@
 //! Files: `dtqn.rs` and `attn16.rs` (DTQN's passes, the AVX-512 attention for 16-wide heads),
 //! `gate.rs` (DTQN's GRU-type combine gate),
 //! `attn.rs` (ATTN's host copy, which runs DTQN's passes without LayerNorms),
-//! `drqn.rs` (DRQN's), `host.rs` (host copies of burn layers, the gradient list), `kernels/`
+//! `drqn.rs` (DRQN's, ADRQN's and DARQN's), `soft_attention.rs` (DARQN's attention step),
+//! `host.rs` (host copies of burn layers, the gradient list), `kernels/`
 //! (matrix products, LayerNorm, softmax, the LSTM cell, the buffer pool).
 
 mod attn;
@@ -31,6 +33,7 @@ mod dtqn;
 mod gate;
 mod host;
 mod kernels;
+mod soft_attention;
 #[cfg(test)]
 mod testing;
 
@@ -142,19 +145,25 @@ fused_update!(dtqn_baselines::RecurrentQNet, drqn::HostDrqn::unsupported, drqn::
 fused_update!(Attn, attn::unsupported, attn::host_copy);
 no_fused_update!(Dqn, "DQN has no fused update");
 
-/// The batch with the two fields the passes read in another form: actions as indices, the mask
-/// as 0/1 floats.
+/// The batch with the fields the passes read in another form: actions as indices, the mask as
+/// 0/1 floats, and each observation's previous action (the actions shifted right by one within
+/// each window, `-1` at its first position, as `TdBatch::prev_actions`).
 struct Prepared<'a> {
     raw: HostBatch<'a>,
     actions: Vec<usize>,
     valid: Vec<f32>,
+    prev_actions: Vec<i64>,
 }
 
 impl<'a> Prepared<'a> {
     fn new(raw: HostBatch<'a>) -> Self {
+        let l = raw.l;
         Self {
             actions: raw.actions.iter().map(|&a| a as usize).collect(),
             valid: raw.valid.iter().map(|&v| if v { 1.0 } else { 0.0 }).collect(),
+            prev_actions: (0..raw.actions.len())
+                .map(|i| if i % l == 0 { -1 } else { raw.actions[i - 1] })
+                .collect(),
             raw,
         }
     }
@@ -240,20 +249,25 @@ impl Stats {
     }
 }
 
+/// What a forward reads of a batch of windows.
+#[derive(Clone, Copy)]
+pub(crate) struct Inputs<'a> {
+    /// `[B, L, features]` observations.
+    obs: &'a [f32],
+    /// `[B, L]` each observation's previous action (`-1`: none), read by ADRQN.
+    prev_actions: &'a [i64],
+    /// `[B, L]` 1 for real positions, 0 for padding.
+    valid: &'a [f32],
+}
+
 /// A network's forward and backward passes on host buffers, for [`fused_td_gradients`].
 pub(crate) trait HostNet {
     /// What the backward needs from a forward.
     type Cache;
-    /// Q-values `[B·L, n_actions]` of windows `obs` (`[B, L, features]`; `valid` `[B, L]`
-    /// marks real positions), keeping the backward's activations when `keep`.
-    fn forward(
-        &self,
-        obs: &[f32],
-        valid: &[f32],
-        b: usize,
-        l: usize,
-        keep: bool,
-    ) -> (kernels::Buf, Self::Cache);
+    /// Q-values `[B·L, n_actions]` of windows `x`, keeping the backward's activations when
+    /// `keep`.
+    fn forward(&self, x: Inputs<'_>, b: usize, l: usize, keep: bool)
+    -> (kernels::Buf, Self::Cache);
     /// Parameter gradients for `dq`, the loss gradient of the cached forward's Q-values.
     fn backward(
         &self,
@@ -279,9 +293,12 @@ fn fused_td_gradients<H: HostNet>(
 ) -> FusedGradients {
     let hb = Prepared::new(*batch);
     let (b, l, valid) = (batch.b, batch.l, &hb.valid);
-    let (q_next_policy, _) = policy.forward(batch.next_obs, valid, b, l, false);
-    let (q_next_target, _) = target.forward(batch.next_obs, valid, b, l, false);
-    let (q, cache) = policy.forward(batch.obs, valid, b, l, true);
+    // The next windows pair o_{t+1} with a_t: the unshifted actions are their previous actions.
+    let next = Inputs { obs: batch.next_obs, prev_actions: batch.actions, valid };
+    let (q_next_policy, _) = policy.forward(next, b, l, false);
+    let (q_next_target, _) = target.forward(next, b, l, false);
+    let now = Inputs { obs: batch.obs, prev_actions: &hb.prev_actions, valid };
+    let (q, cache) = policy.forward(now, b, l, true);
     let (dq, mut stats) =
         td_loss(&q, &q_next_policy, &q_next_target, &hb, policy.n_actions(), config);
     let mut grads = policy.backward(&cache, &dq, valid, b, l);

@@ -166,6 +166,18 @@ where
     C: QNetworkConfig,
     C::Network: FusedUpdate,
 {
+    let (policy, target) = warmed(cfg, spec, config, b);
+    agreement(&policy, &target, &Vecs::random_padded(spec, b, 7), config)
+}
+
+/// A policy built from `cfg` after three autodiff steps on padded batches of `b` windows
+/// (on the autodiff device), and a differently seeded target (on the plain device).
+pub(crate) fn warmed<C: QNetworkConfig>(
+    cfg: &C,
+    spec: &InputSpec,
+    config: &UpdateConfig,
+    b: usize,
+) -> (C::Network, C::Network) {
     let device = Device::flex();
     let mut policy = cfg.init(spec, 1, &device.clone().autodiff());
     let target = cfg.init(spec, 2, &device);
@@ -175,5 +187,5 @@ where
         let batch = Vecs::random_padded(spec, b, 100 + s).tensors(&device);
         policy = td_update(policy, &target, &mut optim, &batch, &warm).0;
     }
-    agreement(&policy, &target, &Vecs::random_padded(spec, b, 7), config)
+    (policy, target)
 }
