@@ -118,7 +118,7 @@ pub fn host_batch(t: &TdBatch) -> SequenceBatch {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dtqn_baselines::{AdrqnConfig, DqnConfig};
+    use dtqn_baselines::{AdrqnConfig, DarqnConfig, DqnConfig};
     use dtqn_model::gate::GateKind;
     use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetworkConfig};
 
@@ -146,6 +146,9 @@ mod tests {
         assert!(UpdateRoute::choose(&dqn, &flex, true).describe().contains("DQN has no fused"));
         let adrqn = AdrqnConfig { d_model: 8, obs_embed_per_dim: 4, reference_batch: 2 };
         let adrqn = adrqn.init(&spec, 1, &flex);
-        assert!(UpdateRoute::choose(&adrqn, &flex, true).describe().contains("ADRQN"));
+        assert_eq!(UpdateRoute::choose(&adrqn, &flex, true), UpdateRoute::Fused);
+        let darqn = DarqnConfig { d_model: 8, obs_embed_per_dim: 4, input: Default::default() };
+        let darqn = darqn.init(&spec, 1, &flex);
+        assert_eq!(UpdateRoute::choose(&darqn, &flex, true), UpdateRoute::Fused);
     }
 }
