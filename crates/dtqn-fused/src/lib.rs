@@ -41,7 +41,7 @@ use burn::optim::GradientsParams;
 use burn::tensor::Device;
 use dtqn_baselines::{Attn, Dqn};
 use dtqn_model::QNetwork;
-use dtqn_model::update::{LossPositions, UpdateConfig, UpdateStats};
+use dtqn_model::update::{LossPositions, UpdateConfig, UpdateStats, previous_actions};
 
 /// Gradients computed outside burn's autodiff, already clipped, with the update's statistics.
 pub struct FusedGradients {
@@ -146,8 +146,8 @@ fused_update!(Attn, attn::unsupported, attn::host_copy);
 no_fused_update!(Dqn, "DQN has no fused update");
 
 /// The batch with the fields the passes read in another form: actions as indices, the mask as
-/// 0/1 floats, and each observation's previous action (the actions shifted right by one within
-/// each window, `-1` at its first position, as `TdBatch::prev_actions`).
+/// 0/1 floats, and each observation's previous action (`previous_actions`, as
+/// `TdBatch::prev_actions`).
 struct Prepared<'a> {
     raw: HostBatch<'a>,
     actions: Vec<usize>,
@@ -157,13 +157,10 @@ struct Prepared<'a> {
 
 impl<'a> Prepared<'a> {
     fn new(raw: HostBatch<'a>) -> Self {
-        let l = raw.l;
         Self {
             actions: raw.actions.iter().map(|&a| a as usize).collect(),
             valid: raw.valid.iter().map(|&v| if v { 1.0 } else { 0.0 }).collect(),
-            prev_actions: (0..raw.actions.len())
-                .map(|i| if i % l == 0 { -1 } else { raw.actions[i - 1] })
-                .collect(),
+            prev_actions: previous_actions(raw.actions, raw.l),
             raw,
         }
     }

@@ -138,11 +138,14 @@ impl HostSoftAttention {
             // Softmax: ds_j = a_j (da_j − Σ_k a_k da_k).
             let dot: f32 = ds.iter().zip(a).map(|(d, a)| d * a).sum();
             ds.iter_mut().zip(a).for_each(|(d, a)| *d = a * (*d - dot));
-            // Through V, then tanh: dpre = (ds · Vᵀ) ⊙ (1 − u²).
-            let out = &mut dpre[rows.clone()];
-            let vt = MatRef::rows(&self.score.w.value, w).t();
-            matmul(out, 0, w, false, (1, w, w), MatRef::rows(ds, w), vt, 1.0);
-            for (d, u) in out.iter_mut().zip(&cache.u[rows]) {
+        }
+        // Through V for the step's rows in one product, then tanh: dpre = (ds · Vᵀ) ⊙ (1 − u²).
+        let dst = MatRef::rows(ds, l * w).at(t * w);
+        let vt = MatRef::rows(&self.score.w.value, w).t();
+        matmul(dpre, t * w, l * w, false, (b, w, w), dst, vt, 1.0);
+        for bi in 0..b {
+            let rows = (bi * l + t) * w..(bi * l + t + 1) * w;
+            for (d, u) in dpre[rows.clone()].iter_mut().zip(&cache.u[rows]) {
                 *d *= 1.0 - u * u;
             }
         }

@@ -53,6 +53,13 @@ pub struct TdBatch {
     pub prev_actions: Tensor<2, Int>,
 }
 
+/// Each observation's previous action in windows of length `k` (`actions` row-major `[B, k]`):
+/// the actions shifted right by one within each window, `-1` (none) at its first position (the
+/// reference's `shift=True`).
+pub fn previous_actions(actions: &[i64], k: usize) -> Vec<i64> {
+    (0..actions.len()).map(|i| if i % k == 0 { -1 } else { actions[i - 1] }).collect()
+}
+
 impl TdBatch {
     /// Builds the tensors from plain row-major vectors.
     #[allow(clippy::too_many_arguments)]
@@ -69,8 +76,7 @@ impl TdBatch {
         device: &Device,
     ) -> Self {
         let valid: Vec<f32> = valid.into_iter().map(|v| if v { 1.0 } else { 0.0 }).collect();
-        let prev: Vec<i64> =
-            (0..b * k).map(|i| if i % k == 0 { -1 } else { actions[i - 1] }).collect();
+        let prev = previous_actions(&actions, k);
         Self {
             prev_actions: Tensor::from_data(TensorData::new(prev, [b, k]), device),
             obs: Tensor::from_data(TensorData::new(obs, [b, k, d]), device),
