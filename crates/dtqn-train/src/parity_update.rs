@@ -434,6 +434,8 @@ impl WithNetwork for UpdateJob<'_> {
             },
             UpdatePath::Autodiff => UpdateRoute::Autodiff { why: "asked for".into() },
         };
+        // Held as the trainer holds it (the fused route's policy on the plain device).
+        policy = route.hold(policy);
         for (i, (b, st)) in case.batches.iter().zip(&case.stats).take(case.steps).enumerate() {
             let batch = b.to_batch(&case.net)?;
             // The trainer's update split in two, to read the gradients Adam receives at step 1.

@@ -7,6 +7,7 @@
 use burn::optim::GradientsParams;
 use burn::tensor::Device;
 use dtqn_fused::{FusedUpdate, HostBatch};
+use dtqn_model::QNetwork;
 use dtqn_model::update::{TdBatch, UpdateConfig, UpdateStats, td_gradients};
 use dtqn_replay::SequenceBatch;
 
@@ -36,6 +37,22 @@ impl UpdateRoute {
             return Self::Fused;
         };
         Self::Autodiff { why }
+    }
+
+    /// `policy` as this route trains it: without require-grad parameters on the fused route,
+    /// unchanged on the autodiff route.
+    ///
+    /// burn-autodiff registers a graph root for every require-grad parameter the optimizer
+    /// writes (one per parameter tensor and step) and frees such roots only in a backward. The
+    /// fused route runs none, so a require-grad policy there grew by about 26 KB a step (DTQN
+    /// at the laptop settings: 15 GB after 550,000 steps). Its parameters stay on the autodiff
+    /// device (burn's optimizer needs that) but untracked, which registers nothing; the
+    /// optimizer's arithmetic is the same.
+    pub fn hold<N: QNetwork>(&self, policy: N) -> N {
+        match self {
+            Self::Fused => policy.no_grad(),
+            Self::Autodiff { .. } => policy,
+        }
     }
 
     /// One line for the start of a run.
@@ -115,12 +132,84 @@ pub fn host_batch(t: &TdBatch) -> SequenceBatch {
     }
 }
 
+/// Whether each float parameter of `m` requires a gradient (for the tests of
+/// [`UpdateRoute::hold`] and of the loop that uses it).
+#[cfg(test)]
+pub(crate) fn tracked<M: burn::module::Module>(m: &M) -> Vec<bool> {
+    struct Tracked(Vec<bool>);
+    impl burn::module::ModuleVisitor for Tracked {
+        fn visit_float<const D: usize>(
+            &mut self,
+            p: &burn::module::Param<burn::tensor::Tensor<D>>,
+        ) {
+            self.0.push(p.val().is_require_grad());
+        }
+    }
+    let mut t = Tracked(Vec::new());
+    m.visit(&mut t);
+    t.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::module::Module;
+    use burn::tensor::Tensor;
     use dtqn_baselines::{AdrqnConfig, DarqnConfig, DqnConfig};
     use dtqn_model::gate::GateKind;
     use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetworkConfig};
+
+    /// Every float parameter of `m`, flattened in visiting order.
+    fn values<M: burn::module::Module>(m: &M) -> Vec<f32> {
+        struct Values(Vec<f32>);
+        impl burn::module::ModuleVisitor for Values {
+            fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+                self.0.extend(p.val().into_data().try_to_vec::<f32>().expect("f32"));
+            }
+        }
+        let mut v = Values(Vec::new());
+        m.visit(&mut v);
+        v.0
+    }
+
+    /// The fused route trains an untracked policy (a tracked one registers an autodiff graph
+    /// root per parameter and step that only a backward frees, and the fused route runs none:
+    /// the leak of `UpdateRoute::hold`'s docs), and an Adam step on it is the same arithmetic
+    /// as on the tracked one. The autodiff route keeps the policy tracked.
+    #[test]
+    fn the_fused_route_holds_an_untracked_policy_and_steps_it_alike() {
+        let spec = InputSpec {
+            obs_dim: 2,
+            obs_kind: ObsKind::Discrete { vocab_size: 5 },
+            n_actions: 3,
+            context_len: 4,
+            pad_value: 4.0,
+        };
+        let flex = Device::flex();
+        let cfg = DtqnConfig { d_model: 8, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
+        let policy = cfg.init(&spec, 1, &flex.clone().autodiff());
+        let target = policy.valid();
+        let route = UpdateRoute::choose(&policy, &flex, true);
+        assert_eq!(route, UpdateRoute::Fused);
+        let held = route.hold(policy.clone());
+        assert!(tracked(&policy).iter().all(|&t| t), "initialised on the autodiff device");
+        assert!(tracked(&held).iter().all(|&t| !t), "the fused route's policy is untracked");
+        let autodiff = UpdateRoute::Autodiff { why: "test".into() };
+        assert_eq!(tracked(&autodiff.hold(policy.clone())), tracked(&policy));
+
+        let batch = host_batch(&TdBatch::synthetic(&spec, 3, 7, &flex));
+        let train = crate::config::paper_config("hallway").unwrap().train;
+        let ucfg = crate::trainer::update_config(&train);
+        let step = |net: dtqn_model::Dtqn| {
+            let mut opt = crate::trainer::optimizer(&train);
+            let (g, st) = route.gradients(&net, &target, &batch, &ucfg, &flex).unwrap();
+            dtqn_model::update::apply_gradients(net, &mut opt, g, &st, 1e-2)
+        };
+        let (after_tracked, after_held) = (step(policy.clone()), step(held));
+        assert_ne!(values(&after_held), values(&policy), "the step moved the parameters");
+        assert_eq!(values(&after_held), values(&after_tracked));
+        assert!(tracked(&after_held).iter().all(|&t| !t), "and left them untracked");
+    }
 
     #[test]
     fn the_route_is_fused_only_where_it_can_be_and_says_why_not() {

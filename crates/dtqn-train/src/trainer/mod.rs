@@ -514,10 +514,11 @@ impl<N: FusedUpdate> Loop<N> {
         let spec = input_spec(env.as_ref(), cfg.train.context_len);
         let pad: Vec<f32> = to_f32(&env.spec().observation.padding());
         let policy = net_cfg.init(&spec, cfg.seed, &ad_device);
+        let route = UpdateRoute::choose(&policy, &device, cfg.train.fused_cpu_update);
+        let policy = route.hold(policy);
         let target = policy.valid();
         let act_state = policy.initial_state(&device);
         let update_cfg = update_config(&cfg.train);
-        let route = UpdateRoute::choose(&policy, &device, cfg.train.fused_cpu_update);
         // Set here, on the thread that will train, before anything is computed.
         let flushing = cfg.train.flush_denormals && crate::denormals::flush_on_this_thread();
         let seed = cfg.seed;
@@ -876,4 +877,29 @@ struct StepTimes {
     env: f64,
     sample: f64,
     update: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The loop holds its policy as its route says: on the fused route untracked, before and
+    /// after updates (a tracked one leaks an autodiff graph root per parameter and step).
+    #[test]
+    fn the_loop_trains_the_fused_route_on_an_untracked_policy() {
+        let cfg = crate::config::preset("demo").unwrap().resolve().unwrap();
+        let net = cfg.network.clone();
+        let mut lp = Loop::new(net, cfg, Path::new(".")).unwrap();
+        assert_eq!(lp.route, UpdateRoute::Fused);
+        let untracked = |lp: &Loop<dtqn_model::Dtqn>| {
+            crate::update_route::tracked(&lp.policy).iter().all(|&t| !t)
+        };
+        assert!(untracked(&lp));
+        let first = lp.env.reset(Some(1));
+        lp.begin_episode(&first);
+        for step in 0..100 {
+            lp.train_step(step).unwrap();
+        }
+        assert!(untracked(&lp), "after updates");
+    }
 }
