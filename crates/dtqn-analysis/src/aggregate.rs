@@ -89,13 +89,18 @@ pub fn final_success(run: &[EvalRecord]) -> f64 {
 }
 
 /// Landmarks of one run's curve, for comparing two implementations on the same configuration.
+///
+/// The crossings count only running means over a full window: the logged running mean (the
+/// reference's) averages over fewer evaluations while fewer than `window` have been done, so a
+/// single lucky early evaluation (a coin flip at step 0) would otherwise count as a crossing.
+/// A crossing at the step that completes the first full window means "at or before it".
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Milestones {
     /// Evaluations in the run.
     pub evaluations: usize,
     /// Step of the last evaluation.
     pub last_step: u64,
-    /// First step at which the running mean of the success rate reached 0.25.
+    /// First step at which the mean of the last `window` success rates reached 0.25.
     pub first_mean_025: Option<u64>,
     /// First step at which it reached 0.5.
     pub first_mean_05: Option<u64>,
@@ -105,9 +110,15 @@ pub struct Milestones {
     pub final_mean: f64,
 }
 
-/// The [`Milestones`] of `run`, with `cap` the evaluation episodes' step cap.
-pub fn milestones(run: &[EvalRecord], cap: f64) -> Milestones {
-    let first = |x: f64| run.iter().find(|r| r.mean_success_rate >= x).map(|r| r.step);
+/// The [`Milestones`] of `run`, with `cap` the evaluation episodes' step cap and `window` the
+/// running mean's window (10 in the paper and the reference).
+pub fn milestones(run: &[EvalRecord], cap: f64, window: usize) -> Milestones {
+    let first = |x: f64| {
+        run.iter()
+            .enumerate()
+            .find(|(i, r)| i + 1 >= window && r.mean_success_rate >= x)
+            .map(|(_, r)| r.step)
+    };
     let capped = run.iter().filter(|r| r.episode_length >= cap).count();
     Milestones {
         evaluations: run.len(),
@@ -158,11 +169,24 @@ mod tests {
             .collect();
         run[0].episode_length = 100.0;
         run[3].episode_length = 100.0;
-        let m = milestones(&run, 100.0);
+        let m = milestones(&run, 100.0, 1);
         assert_eq!((m.first_mean_025, m.first_mean_05), (Some(20), Some(40)));
         assert!((m.capped_fraction - 2.0 / 6.0).abs() < 1e-12);
         assert_eq!((m.final_mean, m.last_step, m.evaluations), (0.4, 50, 6));
-        assert_eq!(milestones(&run[..2], 100.0).first_mean_025, None);
+        assert_eq!(milestones(&run[..2], 100.0, 1).first_mean_025, None);
+    }
+
+    #[test]
+    fn milestones_wait_for_a_full_window() {
+        // A lucky first evaluation: the reference's running mean is 0.6 at step 0 (one
+        // evaluation), then falls; over full windows of 3 it reaches 0.5 only at step 50.
+        let means = [0.6, 0.3, 0.2, 0.1, 0.4, 0.5];
+        let run: Vec<EvalRecord> =
+            means.iter().enumerate().map(|(i, &s)| rec(i as u64 * 10, s)).collect();
+        assert_eq!(milestones(&run, 100.0, 1).first_mean_05, Some(0));
+        let m = milestones(&run, 100.0, 3);
+        assert_eq!((m.first_mean_025, m.first_mean_05), (Some(40), Some(50)));
+        assert_eq!(milestones(&run[..2], 100.0, 3).first_mean_025, None);
     }
 
     #[test]

@@ -74,7 +74,12 @@ struct Side {
     label: String,
     logs: Vec<Vec<EvalRecord>>,
     cap: f64,
+    /// The running mean's window (`eval.running_mean_window`; the reference's 10 for its logs).
+    window: usize,
 }
+
+/// The reference's running-mean window (its `results.csv` means over the last 10 evaluations).
+const REFERENCE_WINDOW: usize = 10;
 
 /// Draws `dirs` (grouped by domain into panels and by network into series) and `references`
 /// (reference `results.csv` files, one series beside the runs of their single domain) as
@@ -104,11 +109,15 @@ pub fn plot_runs(
         if !references.is_empty() {
             label.push_str(" (dtqn-rs)");
         }
-        let side = groups
-            .entry(cfg.env.name.clone())
-            .or_default()
-            .entry(label.clone())
-            .or_insert_with(|| Side { label, logs: Vec::new(), cap: eval_cap(&cfg) });
+        let side =
+            groups.entry(cfg.env.name.clone()).or_default().entry(label.clone()).or_insert_with(
+                || Side {
+                    label,
+                    logs: Vec::new(),
+                    cap: eval_cap(&cfg),
+                    window: cfg.eval.running_mean_window,
+                },
+            );
         side.logs.push(log);
     }
     if !references.is_empty() {
@@ -132,7 +141,8 @@ pub fn plot_runs(
             None => ("reference".to_string(), 5000.0),
         };
         let label = "DTQN (reference, PyTorch)".to_string();
-        groups.entry(domain).or_default().insert(label.clone(), Side { label, logs, cap });
+        let side = Side { label: label.clone(), logs, cap, window: REFERENCE_WINDOW };
+        groups.entry(domain).or_default().insert(label, side);
     }
 
     let metric = if raw { Metric::Success } else { Metric::MeanSuccess };
@@ -147,7 +157,8 @@ pub fn plot_runs(
         by_label(plain).map_or(palette[i % palette.len()], |e| e.color)
     };
     let mut table = String::from(
-        "| domain | series | seed | evaluations | last step | running mean ≥ 0.25 at | ≥ 0.5 at | \
+        "| domain | series | seed | evaluations | last step | running mean (full window) ≥ 0.25 at | \
+         ≥ 0.5 at | \
          evaluations at the cap | final running mean |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     let panels: Vec<Panel> = groups
@@ -187,7 +198,8 @@ pub fn plot_runs(
 
 /// Appends one row per seed of `side` and a row of their means to a Markdown table.
 fn milestone_rows(table: &mut String, domain: &str, side: &Side) {
-    let ms: Vec<Milestones> = side.logs.iter().map(|l| milestones(l, side.cap)).collect();
+    let ms: Vec<Milestones> =
+        side.logs.iter().map(|l| milestones(l, side.cap, side.window)).collect();
     let step = |s: Option<u64>| s.map_or("never".to_string(), |s| s.to_string());
     for (i, m) in ms.iter().enumerate() {
         let _ = writeln!(

@@ -250,13 +250,18 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
 
     // The reference's own results.csv beside our DTQN runs: one more series, and a table.
     let reference = dir.path().join("ref_results.csv");
-    std::fs::write(
-        &reference,
-        "Step,Success Rate,Return,Episode Length,Hours,Mean Success Rate,Mean Return,Mean Episode Length\n\
-         1,0.0,-25.0,500.0,0.01,0.0,-25.0,500.0\n251,0.5,1.0,40.0,0.02,0.25,-12.0,270.0\n\
-         501,1.0,4.5,6.0,0.03,0.5,-6.5,182.0\n",
-    )
-    .unwrap();
+    // Twelve evaluations whose running mean (the reference's, over up to 10) starts with a
+    // lucky 0.6 from one evaluation, then sits at 0.1-0.2 and rises to 0.3 and 0.5 at the last
+    // two: over full windows it crosses 0.25 at the eleventh and 0.5 at the twelfth.
+    let means = [0.6, 0.3, 0.2, 0.15, 0.12, 0.1, 0.1, 0.1, 0.1, 0.2, 0.3, 0.5];
+    let mut text = String::from(
+        "Step,Success Rate,Return,Episode Length,Hours,Mean Success Rate,Mean Return,Mean Episode Length\n",
+    );
+    for (i, m) in means.iter().enumerate() {
+        let len = if i == 0 { 500.0 } else { 40.0 };
+        text.push_str(&format!("{},{m},0.0,{len},0.01,{m},0.0,{len}\n", 1 + 250 * i));
+    }
+    std::fs::write(&reference, text).unwrap();
     let stem = format!("{out}/plot/cmp");
     let mut args = vec!["plot", "--out", stem.as_str(), "--reference", reference.to_str().unwrap()];
     args.extend(dirs.iter().take(2).map(String::as_str));
@@ -266,12 +271,13 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
         dtqn_analysis::read_csv(&dir.path().join("plot/cmp.csv")).unwrap();
     let series: std::collections::BTreeSet<&str> = rows.iter().map(|r| r.series.as_str()).collect();
     assert_eq!(series, ["DTQN (dtqn-rs)", "DTQN (reference, PyTorch)"].into_iter().collect());
-    assert_eq!(rows.iter().filter(|r| r.series.contains("reference")).count(), 3);
+    assert_eq!(rows.iter().filter(|r| r.series.contains("reference")).count(), 12);
     let md = std::fs::read_to_string(dir.path().join("plot/cmp.md")).unwrap();
-    // The reference crosses 0.25 at its second evaluation and 0.5 at its third; every
-    // evaluation of it is at the 500-step cap only at step 1.
+    // Over full windows of 10 the reference crosses 0.25 at step 2,501 and 0.5 at 2,751 (not
+    // at step 1, where one evaluation makes the logged mean 0.6); one of its twelve evaluations
+    // is at the 500-step cap.
     assert!(
-        md.contains("| DTQN (reference, PyTorch) | 1 | 3 | 501 | 251 | 501 | 0.33 | 0.50 |"),
+        md.contains("| DTQN (reference, PyTorch) | 1 | 12 | 2751 | 2501 | 2751 | 0.08 | 0.50 |"),
         "{md}"
     );
     assert!(stdout.contains("| DTQN (dtqn-rs) | mean |"), "{stdout}");
