@@ -159,6 +159,22 @@ mod tests {
     use dtqn_model::gate::GateKind;
     use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetworkConfig};
 
+    /// A two-feature discrete input with three actions and a context of four.
+    fn small_spec() -> InputSpec {
+        InputSpec {
+            obs_dim: 2,
+            obs_kind: ObsKind::Discrete { vocab_size: 5 },
+            n_actions: 3,
+            context_len: 4,
+            pad_value: 4.0,
+        }
+    }
+
+    /// A one-layer DTQN of width 8 with two heads.
+    fn small_dtqn() -> DtqnConfig {
+        DtqnConfig { d_model: 8, n_heads: 2, n_layers: 1, ..DtqnConfig::default() }
+    }
+
     /// Every float parameter of `m`, flattened in visiting order.
     fn values<M: burn::module::Module>(m: &M) -> Vec<f32> {
         struct Values(Vec<f32>);
@@ -178,15 +194,9 @@ mod tests {
     /// as on the tracked one. The autodiff route keeps the policy tracked.
     #[test]
     fn the_fused_route_holds_an_untracked_policy_and_steps_it_alike() {
-        let spec = InputSpec {
-            obs_dim: 2,
-            obs_kind: ObsKind::Discrete { vocab_size: 5 },
-            n_actions: 3,
-            context_len: 4,
-            pad_value: 4.0,
-        };
+        let spec = small_spec();
         let flex = Device::flex();
-        let cfg = DtqnConfig { d_model: 8, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
+        let cfg = small_dtqn();
         let policy = cfg.init(&spec, 1, &flex.clone().autodiff());
         let target = policy.valid();
         let route = UpdateRoute::choose(&policy, &flex, true);
@@ -213,15 +223,9 @@ mod tests {
 
     #[test]
     fn the_route_is_fused_only_where_it_can_be_and_says_why_not() {
-        let spec = InputSpec {
-            obs_dim: 2,
-            obs_kind: ObsKind::Discrete { vocab_size: 5 },
-            n_actions: 3,
-            context_len: 4,
-            pad_value: 4.0,
-        };
+        let spec = small_spec();
         let flex = Device::flex();
-        let dtqn = DtqnConfig { d_model: 8, n_heads: 2, n_layers: 1, ..DtqnConfig::default() };
+        let dtqn = small_dtqn();
         let net = dtqn.init(&spec, 1, &flex);
         assert_eq!(UpdateRoute::choose(&net, &flex, true), UpdateRoute::Fused);
         let off = UpdateRoute::choose(&net, &flex, false);
