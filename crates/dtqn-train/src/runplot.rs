@@ -73,6 +73,8 @@ fn eval_cap(cfg: &RunConfig) -> f64 {
 struct Side {
     label: String,
     logs: Vec<Vec<EvalRecord>>,
+    /// The seed of each log (a reference log's place in the `--reference` list).
+    seeds: Vec<u64>,
     cap: f64,
     /// The running mean's window (`eval.running_mean_window`; the reference's 10 for its logs).
     window: usize,
@@ -114,11 +116,13 @@ pub fn plot_runs(
                 || Side {
                     label,
                     logs: Vec::new(),
+                    seeds: Vec::new(),
                     cap: eval_cap(&cfg),
                     window: cfg.eval.running_mean_window,
                 },
             );
         side.logs.push(log);
+        side.seeds.push(cfg.seed);
     }
     if !references.is_empty() {
         let logs = references
@@ -141,7 +145,8 @@ pub fn plot_runs(
             None => ("reference".to_string(), 5000.0),
         };
         let label = "DTQN (reference, PyTorch)".to_string();
-        let side = Side { label: label.clone(), logs, cap, window: REFERENCE_WINDOW };
+        let seeds = (1..=logs.len() as u64).collect();
+        let side = Side { label: label.clone(), logs, seeds, cap, window: REFERENCE_WINDOW };
         groups.entry(domain).or_default().insert(label, side);
     }
 
@@ -201,12 +206,11 @@ fn milestone_rows(table: &mut String, domain: &str, side: &Side) {
     let ms: Vec<Milestones> =
         side.logs.iter().map(|l| milestones(l, side.cap, side.window)).collect();
     let step = |s: Option<u64>| s.map_or("never".to_string(), |s| s.to_string());
-    for (i, m) in ms.iter().enumerate() {
+    for (m, seed) in ms.iter().zip(&side.seeds) {
         let _ = writeln!(
             table,
-            "| {domain} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} |",
+            "| {domain} | {} | {seed} | {} | {} | {} | {} | {:.2} | {:.2} |",
             side.label,
-            i + 1,
             m.evaluations,
             m.last_step,
             step(m.first_mean_025),

@@ -247,6 +247,11 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     let rows: Vec<dtqn_analysis::table::AggRow> =
         dtqn_analysis::read_csv(&dir.path().join("plot/curves.csv")).unwrap();
     assert!(rows.iter().all(|r| r.seeds == 2) && rows.iter().any(|r| r.series == "DRQN"));
+    // The milestone table names each run's own seed, not its place in the list.
+    let (ok, _, err) = dtqn(&["plot", "--out", stem.as_str(), dirs[1].as_str()]);
+    assert!(ok, "{err}");
+    let md = std::fs::read_to_string(dir.path().join("plot/curves.md")).unwrap();
+    assert!(md.contains("| gv-memory-5x5 | DTQN | 2 |") && !md.contains("| DTQN | 1 |"), "{md}");
 
     // The reference's own results.csv beside our DTQN runs: one more series, and a table.
     let reference = dir.path().join("ref_results.csv");
