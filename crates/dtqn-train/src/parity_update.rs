@@ -277,7 +277,7 @@ impl ModuleVisitor for Params {
     }
 }
 
-fn params_of<M: Module>(m: &M) -> Vec<Named> {
+pub(crate) fn params_of<M: Module>(m: &M) -> Vec<Named> {
     let mut p = Params::default();
     m.visit(&mut p);
     p.out

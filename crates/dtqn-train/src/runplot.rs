@@ -80,9 +80,6 @@ struct Side {
     window: usize,
 }
 
-/// The reference's running-mean window (its `results.csv` means over the last 10 evaluations).
-const REFERENCE_WINDOW: usize = 10;
-
 /// Draws `dirs` (grouped by domain into panels and by network into series) and `references`
 /// (reference `results.csv` files, one series beside the runs of their single domain) as
 /// `STEM.{png,svg,csv}`, and writes `STEM.md`, a table of each series' milestones per seed.
@@ -146,7 +143,9 @@ pub fn plot_runs(
         };
         let label = "DTQN (reference, PyTorch)".to_string();
         let seeds = (1..=logs.len() as u64).collect();
-        let side = Side { label: label.clone(), logs, seeds, cap, window: REFERENCE_WINDOW };
+        // The reference's window is the default one (its `results.csv` means over 10).
+        let window = crate::config::EvalConfig::default().running_mean_window;
+        let side = Side { label: label.clone(), logs, seeds, cap, window };
         groups.entry(domain).or_default().insert(label, side);
     }
 

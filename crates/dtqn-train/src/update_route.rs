@@ -154,7 +154,6 @@ pub(crate) fn tracked<M: burn::module::Module>(m: &M) -> Vec<bool> {
 mod tests {
     use super::*;
     use burn::module::Module;
-    use burn::tensor::Tensor;
     use dtqn_baselines::{AdrqnConfig, DarqnConfig, DqnConfig};
     use dtqn_model::gate::GateKind;
     use dtqn_model::{DtqnConfig, InputSpec, ObsKind, QNetworkConfig};
@@ -177,15 +176,7 @@ mod tests {
 
     /// Every float parameter of `m`, flattened in visiting order.
     fn values<M: burn::module::Module>(m: &M) -> Vec<f32> {
-        struct Values(Vec<f32>);
-        impl burn::module::ModuleVisitor for Values {
-            fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
-                self.0.extend(p.val().into_data().try_to_vec::<f32>().expect("f32"));
-            }
-        }
-        let mut v = Values(Vec::new());
-        m.visit(&mut v);
-        v.0
+        crate::parity_update::params_of(m).into_iter().flat_map(|p| p.3).collect()
     }
 
     /// The fused route trains an untracked policy (a tracked one registers an autodiff graph
