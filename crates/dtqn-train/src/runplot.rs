@@ -41,22 +41,25 @@ fn label_of(cfg: &RunConfig) -> String {
 
 /// Runs of one domain and label that differ in more than their seed (another lr, depth, …) are
 /// not one series: each such label gets the settings that set its runs apart, as
-/// `DTQN [lr = 0.0001]` beside `DTQN [lr = 0.0003]`.
+/// `DTQN [lr = 0.0001]` beside `DTQN [lr = 0.0003]`. A setting sets a run apart when some other
+/// run of its group lacks it, so with three or more variants the common base is labelled with
+/// its own values of every setting the others change, never with nothing.
 fn distinguish_settings(runs: &mut [(String, RunConfig, Vec<EvalRecord>)]) {
     let settings = |c: &RunConfig| RunConfig { seed: 0, ..c.clone() }.to_toml();
     let keys: Vec<(String, String)> =
         runs.iter().map(|(l, c, _)| (format!("{}\0{l}", c.env.name), settings(c))).collect();
     for (i, (label, _, _)) in runs.iter_mut().enumerate() {
         let (group, mine) = &keys[i];
-        let others: Vec<&str> = keys
-            .iter()
-            .filter(|(g, t)| g == group && t != mine)
-            .flat_map(|(_, t)| t.lines())
-            .collect();
+        let others: Vec<&str> =
+            keys.iter().filter(|(g, t)| g == group && t != mine).map(|(_, t)| t.as_str()).collect();
         if others.is_empty() {
             continue;
         }
-        let own: Vec<&str> = mine.lines().filter(|l| !others.contains(l)).take(3).collect();
+        let own: Vec<&str> = mine
+            .lines()
+            .filter(|l| others.iter().any(|t| !t.lines().any(|x| x == *l)))
+            .take(3)
+            .collect();
         label.push_str(&format!(" [{}]", own.join("; ")));
     }
 }
@@ -253,6 +256,23 @@ mod tests {
         assert_eq!(
             labels,
             ["DTQN [lr = 0.0003]", "DTQN [lr = 0.0003]", "DTQN [lr = 0.0001]", "DRQN"]
+        );
+        // Three variants of one base: the base is named by its values of what the others
+        // change (once it was named by nothing, `DTQN []`, as each of its settings was in one
+        // of the other two).
+        let mut bigger = with(1, 3e-4);
+        bigger.1.train.buffer_capacity = 2 * base.train.buffer_capacity;
+        let mut three = vec![with(1, 3e-4), with(1, 1e-4), bigger];
+        distinguish_settings(&mut three);
+        let (b, b2) = (base.train.buffer_capacity, 2 * base.train.buffer_capacity);
+        let labels: Vec<&str> = three.iter().map(|r| r.0.as_str()).collect();
+        assert_eq!(
+            labels,
+            [
+                format!("DTQN [buffer_capacity = {b}; lr = 0.0003]"),
+                format!("DTQN [buffer_capacity = {b}; lr = 0.0001]"),
+                format!("DTQN [buffer_capacity = {b2}; lr = 0.0003]"),
+            ]
         );
         // Seeds alone set nothing apart.
         let mut same = vec![with(1, 3e-4), with(2, 3e-4)];
