@@ -21,12 +21,12 @@ use anyhow::{Context, bail};
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::store::ModuleRecord;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::Device;
 use dtqn_analysis::{EvalRecord, LossRecord, RunningMean, truncate_csv_after_step};
 use dtqn_envs::{Environment, make_env};
 use dtqn_fused::FusedUpdate;
 use dtqn_model::update::{LossPositions, UpdateConfig, apply_gradients};
-use dtqn_model::{InputSpec, ObsKind, QNetwork, QNetworkConfig};
+use dtqn_model::{InputSpec, ObsKind, QNetworkConfig};
 use dtqn_replay::{ReplayBuffer, ReplayRng, SequenceBatch, WindowLayout};
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
@@ -35,7 +35,10 @@ use std::time::Instant;
 /// File names inside a run directory (kept here under their old path).
 pub use crate::run_dir as files;
 
+mod act;
 mod bench;
+pub use act::{EvalOutcome, act_q, argmax, evaluate};
+use act::{push_history, to_f32};
 pub use bench::{BenchReport, UpdateBenchReport, bench, bench_update, peak_rss_mb};
 
 /// How to start.
@@ -82,138 +85,6 @@ pub fn input_spec(env: &dyn Environment, context_len: usize) -> InputSpec {
 /// The network input layout of the run `cfg` describes (its domain and context length).
 pub fn run_input_spec(cfg: &RunConfig) -> anyhow::Result<InputSpec> {
     Ok(input_spec(make_env(&cfg.env)?.as_ref(), cfg.train.context_len))
-}
-
-/// Index of the first maximum (PyTorch's `argmax` tie rule).
-pub fn argmax(values: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, &v) in values.iter().enumerate() {
-        if v > values[best] {
-            best = i;
-        }
-    }
-    best
-}
-
-fn to_f32(obs: &[f64]) -> Vec<f32> {
-    obs.iter().map(|&x| x as f32).collect()
-}
-
-/// Q-values of `net` for the newest step of `history` (the last ≤ k observations, flattened),
-/// and the next acting state.
-pub fn act_q<N: QNetwork>(
-    net: &N,
-    history: &[f32],
-    obs_dim: usize,
-    state: N::State,
-    device: &Device,
-) -> (Vec<f32>, N::State) {
-    let l = history.len() / obs_dim;
-    let x = Tensor::<3>::from_data(TensorData::new(history.to_vec(), [1, l, obs_dim]), device);
-    let (q, state) = net.act(x, state);
-    (q.into_data().try_to_vec::<f32>().expect("f32 Q-values"), state)
-}
-
-/// Appends `obs` to a flattened history, keeping the last `k` observations.
-fn push_history(history: &mut Vec<f32>, obs: &[f32], k: usize) {
-    history.extend_from_slice(obs);
-    let excess = history.len().saturating_sub(k * obs.len());
-    history.drain(..excess);
-}
-
-/// The outcome of one evaluation.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EvalOutcome {
-    /// Fraction of successful episodes.
-    pub success_rate: f64,
-    /// Mean return.
-    pub mean_return: f64,
-    /// Mean length.
-    pub mean_length: f64,
-}
-
-/// Runs `episodes` greedy episodes of `net` on `env` (REFERENCE-BEHAVIOUR §4.7), then resets
-/// `env` once more as the reference does. The first reset uses `first_seed` when given.
-/// Success: the last step's `is_success`, or a return > 0 (summed in f64, in step order).
-/// With `trace`, one line per step is written there: the episode and step (from 1), the
-/// observation the network acted on, its Q-values, the action taken and the reward.
-pub fn evaluate<N: QNetwork>(
-    net: &N,
-    env: &mut dyn Environment,
-    episodes: usize,
-    cap_without_limit: u64,
-    mut first_seed: Option<u64>,
-    device: &Device,
-    mut trace: Option<&mut dyn std::io::Write>,
-) -> anyhow::Result<EvalOutcome> {
-    let k = net.context_len();
-    let obs_dim = env.spec().observation.dim();
-    let cap = env.spec().max_episode_steps.map_or(cap_without_limit, u64::from);
-    let (mut successes, mut total_return, mut total_len) = (0usize, 0.0f64, 0u64);
-    for episode in 1..=episodes {
-        let first = env.reset(first_seed.take());
-        let mut history = Vec::new();
-        push_history(&mut history, &to_f32(&first), k);
-        let mut obs = first;
-        let mut ret = 0.0f64;
-        let mut last_success = None;
-        let mut len = 0;
-        let mut state = net.initial_state(device);
-        while len < cap {
-            let (q, next) = act_q(net, &history, obs_dim, state, device);
-            let a = argmax(&q);
-            state = next;
-            net.record_action(&mut state, a);
-            let step = env.step(a)?;
-            ret += step.reward;
-            last_success = step.success;
-            len += 1;
-            if let Some(out) = trace.as_deref_mut() {
-                let end = if step.terminated {
-                    " terminated"
-                } else if step.done() {
-                    " truncated"
-                } else {
-                    ""
-                };
-                writeln!(
-                    out,
-                    "episode {episode} step {len} obs {} q {} action {a} reward {}{end}",
-                    list(&obs),
-                    list(&q),
-                    step.reward
-                )?;
-            }
-            if step.done() {
-                break;
-            }
-            push_history(&mut history, &to_f32(&step.observation), k);
-            obs = step.observation;
-        }
-        successes += usize::from(last_success == Some(true) || ret > 0.0);
-        total_return += ret;
-        total_len += len;
-    }
-    // The reference resets its evaluation environment once more after the episodes.
-    env.reset(None);
-    let n = episodes as f64;
-    Ok(EvalOutcome {
-        success_rate: successes as f64 / n,
-        mean_return: total_return / n,
-        mean_length: total_len as f64 / n,
-    })
-}
-
-/// `[a b c]`: whole numbers as they are (observations), others to 4 decimals (Q-values).
-fn list<T: Copy + Into<f64>>(values: &[T]) -> String {
-    let parts: Vec<String> = values
-        .iter()
-        .map(|&v| {
-            let v: f64 = v.into();
-            if v.fract() == 0.0 { format!("{v}") } else { format!("{v:.4}") }
-        })
-        .collect();
-    format!("[{}]", parts.join(" "))
 }
 
 /// Adam's `(β1, β2)`: burn's defaults, which are PyTorch's.
