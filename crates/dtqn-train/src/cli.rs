@@ -1,9 +1,10 @@
 //! The `dtqn` command line (clap). Every error is one `error: …` line and exit status 1.
 
-use crate::config::{ModelKind, PRESETS, ResolvedConfig, RunConfig, paper_config, preset};
+use crate::config::{ModelKind, ResolvedConfig, RunConfig, paper_config};
 use crate::device::DeviceChoice;
 use crate::networks::CatalogueNetwork;
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
+use crate::presets::{PRESETS, preset};
 use crate::progress::Progress;
 use crate::trainer::{self, EvalOutcome, TrainOptions, evaluate, files, input_spec};
 use anyhow::{Context, bail};

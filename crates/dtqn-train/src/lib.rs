@@ -15,6 +15,7 @@ pub mod lock;
 pub mod networks;
 pub mod parity;
 pub mod parity_update;
+pub mod presets;
 pub mod progress;
 pub mod render;
 pub mod reproduce;
@@ -26,7 +27,8 @@ pub mod slurm;
 pub mod trainer;
 pub mod update_route;
 
-pub use config::{RunConfig, paper_config, preset};
+pub use config::{RunConfig, paper_config};
+pub use presets::preset;
 pub use trainer::{TrainOptions, TrainSummary, train};
 
 use anyhow::Context;

@@ -758,7 +758,7 @@ mod tests {
     /// after updates (a tracked one leaks an autodiff graph root per parameter and step).
     #[test]
     fn the_loop_trains_the_fused_route_on_an_untracked_policy() {
-        let cfg = crate::config::preset("demo").unwrap().resolve().unwrap();
+        let cfg = crate::presets::preset("demo").unwrap().resolve().unwrap();
         let net = cfg.network.clone();
         let mut lp = Loop::new(net, cfg, Path::new(".")).unwrap();
         assert_eq!(lp.route, UpdateRoute::Fused);
