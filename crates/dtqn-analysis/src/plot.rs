@@ -90,6 +90,24 @@ pub struct LineFigure {
 
 const PANEL_W: u32 = 440;
 const PANEL_H: u32 = 330;
+/// What a panel needs beside its longest legend label: the vertical axis's labels, the margins,
+/// the legend's line sample and padding.
+const LEGEND_ROOM: u32 = 130;
+
+/// The width of each panel: [`PANEL_W`], or more where a legend label would not fit in it (a
+/// run told apart by several settings has a long one), so that no label is cut off.
+fn panel_width(fig: &LineFigure) -> u32 {
+    let font: FontDesc = ("sans-serif", 12).into_font();
+    let longest = fig
+        .panels
+        .iter()
+        .flat_map(|p| &p.series)
+        .filter_map(|s| font.box_size(&s.label).ok())
+        .map(|(w, _)| w)
+        .max()
+        .unwrap_or(0);
+    PANEL_W.max(longest + LEGEND_ROOM)
+}
 
 fn grid(n: usize) -> (usize, usize) {
     let cols = n.clamp(1, 4);
@@ -188,7 +206,7 @@ pub fn write_line_figure(fig: &LineFigure, stem: &Path) -> Result<(), PlotError>
     }
     fonts();
     let (cols, rows) = grid(fig.panels.len());
-    let size = (PANEL_W * cols as u32, PANEL_H * rows as u32);
+    let size = (panel_width(fig) * cols as u32, PANEL_H * rows as u32);
     let png = stem.with_extension("png");
     draw_lines(&BitMapBackend::new(&png, size).into_drawing_area(), fig).map_err(err(&png))?;
     let svg = stem.with_extension("svg");
@@ -358,4 +376,52 @@ pub fn write_attention_bars(a: &AttentionBars, stem: &Path) -> Result<(), PlotEr
     let svg = stem.with_extension("svg");
     draw_attention(&SVGBackend::new(&svg, size).into_drawing_area(), a).map_err(err(&svg))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn png_size(path: &Path) -> (u32, u32) {
+        let bytes = std::fs::read(path).unwrap();
+        let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+        (be(16), be(20)) // IHDR's width and height
+    }
+
+    fn figure(labels: &[&str]) -> LineFigure {
+        let point = |step| AggPoint { step, hours: 0.0, mean: 0.5, stderr: 0.1, n: 2 };
+        let series = labels
+            .iter()
+            .map(|l| Series {
+                label: l.to_string(),
+                color: BLUE,
+                points: vec![point(0), point(1000)],
+            })
+            .collect();
+        LineFigure {
+            panels: vec![Panel { title: "t".into(), series, x: XAxis::Steps }],
+            y_label: "success".into(),
+            y_range: (0.0, 1.0),
+        }
+    }
+
+    /// A panel is as wide as its longest legend label needs, and no wider than the usual panel
+    /// when the labels are short.
+    #[test]
+    fn a_long_legend_label_widens_the_panel_instead_of_being_cut_off() {
+        let dir = tempfile::tempdir().unwrap();
+        let short = dir.path().join("short");
+        write_line_figure(&figure(&["DTQN", "DRQN"]), &short).unwrap();
+        assert_eq!(png_size(&short.with_extension("png")), (PANEL_W, PANEL_H));
+        let label = "DTQN [buffer_capacity = 500000; lr = 0.0001; target_update_period = 10000]";
+        let long = dir.path().join("long");
+        write_line_figure(&figure(&["DTQN", label]), &long).unwrap();
+        let (w, h) = png_size(&long.with_extension("png"));
+        fonts();
+        let text_w = ("sans-serif", 12).into_font().box_size(label).unwrap().0;
+        assert!(
+            w >= text_w + 100 && w > PANEL_W && h == PANEL_H,
+            "{w}x{h} for a {text_w}-px label"
+        );
+    }
 }
