@@ -93,11 +93,13 @@ const PANEL_H: u32 = 330;
 /// What a panel needs beside its longest legend label: the vertical axis's labels, the margins,
 /// the legend's line sample and padding.
 const LEGEND_ROOM: u32 = 130;
+/// The legend's font: the one it is drawn in and the one [`panel_width`] measures with.
+const LEGEND_FONT: (&str, u32) = ("sans-serif", 12);
 
 /// The width of each panel: [`PANEL_W`], or more where a legend label would not fit in it (a
 /// run told apart by several settings has a long one), so that no label is cut off.
 fn panel_width(fig: &LineFigure) -> u32 {
-    let font: FontDesc = ("sans-serif", 12).into_font();
+    let font = LEGEND_FONT.into_font();
     let longest = fig
         .panels
         .iter()
@@ -193,7 +195,7 @@ fn draw_lines<DB: DrawingBackend>(
             .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK.mix(0.3))
-            .label_font(("sans-serif", 12))
+            .label_font(LEGEND_FONT)
             .draw()?;
     }
     root.present()
@@ -418,7 +420,7 @@ mod tests {
         write_line_figure(&figure(&["DTQN", label]), &long).unwrap();
         let (w, h) = png_size(&long.with_extension("png"));
         fonts();
-        let text_w = ("sans-serif", 12).into_font().box_size(label).unwrap().0;
+        let text_w = LEGEND_FONT.into_font().box_size(label).unwrap().0;
         assert!(
             w >= text_w + 100 && w > PANEL_W && h == PANEL_H,
             "{w}x{h} for a {text_w}-px label"
