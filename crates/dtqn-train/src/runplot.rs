@@ -86,11 +86,14 @@ struct Side {
 /// Draws `dirs` (grouped by domain into panels and by network into series) and `references`
 /// (reference `results.csv` files, one series beside the runs of their single domain) as
 /// `STEM.{png,svg,csv}`, and writes `STEM.md`, a table of each series' milestones per seed.
+/// With `per_seed` every run is a series of its own (`DTQN (seed 3)`), to see the seeds that a
+/// mean hides.
 pub fn plot_runs(
     dirs: &[PathBuf],
     references: &[PathBuf],
     stem: &Path,
     raw: bool,
+    per_seed: bool,
 ) -> anyhow::Result<()> {
     if dirs.is_empty() && references.is_empty() {
         bail!("nothing to plot: name run directories and/or --reference files");
@@ -108,6 +111,9 @@ pub fn plot_runs(
     distinguish_settings(&mut runs);
     let mut groups: BTreeMap<String, BTreeMap<String, Side>> = BTreeMap::new();
     for (mut label, cfg, log) in runs {
+        if per_seed {
+            label.push_str(&format!(" (seed {})", cfg.seed));
+        }
         if !references.is_empty() {
             label.push_str(" (dtqn-rs)");
         }

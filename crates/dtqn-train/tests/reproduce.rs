@@ -252,6 +252,17 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     assert!(ok, "{err}");
     let md = std::fs::read_to_string(dir.path().join("plot/curves.md")).unwrap();
     assert!(md.contains("| gv-memory-5x5 | DTQN | 2 |") && !md.contains("| DTQN | 1 |"), "{md}");
+    // `--per-seed`: one curve per run, named by its seed, each of one log.
+    let mut args = vec!["plot", "--per-seed", "--out", stem.as_str()];
+    args.extend(dirs.iter().map(String::as_str));
+    let (ok, _, err) = dtqn(&args);
+    assert!(ok, "{err}");
+    let rows: Vec<dtqn_analysis::table::AggRow> =
+        dtqn_analysis::read_csv(&dir.path().join("plot/curves.csv")).unwrap();
+    let mut series: Vec<&str> = rows.iter().map(|r| r.series.as_str()).collect();
+    series.dedup();
+    assert_eq!(series, ["DRQN (seed 1)", "DRQN (seed 2)", "DTQN (seed 1)", "DTQN (seed 2)"]);
+    assert!(rows.iter().all(|r| r.seeds == 1));
 
     // The reference's own results.csv beside our DTQN runs: one more series, and a table.
     let reference = dir.path().join("ref_results.csv");
