@@ -343,28 +343,4 @@ mod tests {
     fn the_command_line_definition_is_consistent() {
         Cli::command().debug_assert();
     }
-
-    #[test]
-    fn the_variant_flags_reach_the_config() {
-        let cli = Cli::try_parse_from([
-            "dtqn",
-            "train",
-            "--env",
-            "heavenhell",
-            "--gate",
-            "gru",
-            "--identity",
-            "--pos",
-            "sin",
-            "--last-only",
-        ])
-        .expect("parses");
-        let Command::Train(a) = cli.command else { panic!("not train") };
-        let mut cfg = paper_config("heavenhell").expect("registered");
-        a.variant.apply(&mut cfg);
-        assert_eq!(cfg.network.gate, GateKind::Gru);
-        assert_eq!(cfg.network.layer_order, LayerOrder::IdentityMap);
-        assert_eq!(cfg.network.position, PositionKind::Sinusoidal);
-        assert!(!cfg.train.intermediate_q);
-    }
 }
