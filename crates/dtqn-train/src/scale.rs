@@ -3,6 +3,7 @@
 //! network (or the DTQN variant) differs.
 
 use crate::config::{ExplorationConfig, PrefillMode, RunConfig, paper_config};
+use crate::networks::ModelKind;
 use crate::reproduce::SeriesKind;
 use dtqn_model::DtqnConfig;
 
@@ -33,6 +34,9 @@ pub struct LaptopDomain {
     pub target_update_period: u64,
     /// Adam's learning rate.
     pub lr: f64,
+    /// DTQN's transformer layers (every DTQN variant's; the baselines have no such setting and
+    /// keep the default 1 in their configs).
+    pub dtqn_layers: usize,
 }
 
 const fn row(
@@ -42,24 +46,28 @@ const fn row(
     time_limit: Option<u32>,
     target_update_period: u64,
     lr: f64,
+    dtqn_layers: usize,
 ) -> LaptopDomain {
-    LaptopDomain { domain, steps, context_len, time_limit, target_update_period, lr }
+    LaptopDomain { domain, steps, context_len, time_limit, target_update_period, lr, dtqn_layers }
 }
 
 /// The laptop scale, domain by domain. Why each value, and what each gives across seeds:
 /// docs/results/laptop/README.md.
 pub const LAPTOP: [LaptopDomain; 8] = [
-    row("hallway", 150_000, 20, None, 1_000, 3e-4),
-    row("heavenhell", 100_000, 20, Some(50), 1_000, 3e-4),
-    row("gv-memory-5x5", 100_000, 20, Some(100), 1_000, 3e-4),
-    row("gv-memory-7x7", 100_000, 20, Some(100), 1_000, 3e-4),
-    row("gv-memory-9x9", 100_000, 20, Some(150), 1_000, 3e-4),
-    row("gv-memory-four-rooms-7x7", 100_000, 20, Some(150), 1_000, 3e-4),
-    row("car-flag", 100_000, 20, None, 1_000, 3e-4),
+    row("hallway", 150_000, 20, None, 1_000, 3e-4, 1),
+    row("heavenhell", 100_000, 20, Some(50), 1_000, 3e-4, 1),
+    // Two layers (the paper's depth): with one, seeds 1-4 ended at 0.39-0.94 (1 of 4 high) once
+    // the update's rounding changed; with two, seeds 1-5 end at 0.98-1.00
+    // (docs/results/laptop/README.md, "Gridverse 5x5: two layers").
+    row("gv-memory-5x5", 100_000, 20, Some(100), 1_000, 3e-4, 2),
+    row("gv-memory-7x7", 100_000, 20, Some(100), 1_000, 3e-4, 1),
+    row("gv-memory-9x9", 100_000, 20, Some(150), 1_000, 3e-4, 1),
+    row("gv-memory-four-rooms-7x7", 100_000, 20, Some(150), 1_000, 3e-4, 1),
+    row("car-flag", 100_000, 20, None, 1_000, 3e-4, 1),
     // lr 1e-4: at the paper's 3e-4 DTQN plateaued near 0.8 with Q-values above the largest
     // possible return (0) in most of its runs (docs/results/laptop/README.md, "Memory Cards:
     // from lr 3e-4 to 1e-4").
-    row("memory-cards", 50_000, 50, None, 10_000, 1e-4),
+    row("memory-cards", 50_000, 50, None, 10_000, 1e-4, 1),
 ];
 
 impl Scale {
@@ -104,6 +112,9 @@ impl Scale {
             Self::Laptop => laptop(&mut c)?,
         }
         series.apply(&mut c);
+        if self == Self::Laptop && c.model == ModelKind::Dtqn {
+            c.network.n_layers = laptop_domain(&c.env.name)?.dtqn_layers;
+        }
         Ok(c.resolve()?.into_config())
     }
 }
@@ -116,9 +127,9 @@ pub fn laptop_domain(domain: &str) -> anyhow::Result<&'static LaptopDomain> {
     })
 }
 
-/// The laptop settings: d_model 32, one layer, 4 heads, 5,000 random prefill steps stored as
-/// training stores them, a 100,000-step buffer, the paper's γ, ε linear 1 → 0.1 over the
-/// first 30 % of the steps, 40 evaluations of 10 episodes (capped at 200 steps where the domain
+/// The laptop settings: d_model 32, one layer (DTQN's depth is set per domain after the series:
+/// [`Scale::config`]), 4 heads, 5,000 random prefill steps stored as training stores them, a
+/// 100,000-step buffer, the paper's γ, ε linear 1 → 0.1 over the first 30 % of the steps, 40 evaluations of 10 episodes (capped at 200 steps where the domain
 /// has no limit), and the domain's row of [`LAPTOP`].
 fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
     let d = laptop_domain(&c.env.name)?;
@@ -154,5 +165,20 @@ mod tests {
         assert_eq!(rows, dtqn_envs::registry::paper_domains());
         assert!(laptop_domain("cue-corridor").is_err());
         assert_eq!(laptop_domain("Memory-5-v0").unwrap().context_len, 50);
+    }
+
+    #[test]
+    fn dtqn_takes_its_domains_depth_and_the_baselines_keep_the_default() {
+        use crate::reproduce::SeriesKind;
+        let layers =
+            |domain, series| Scale::Laptop.config(domain, series, 1).unwrap().network.n_layers;
+        for d in &LAPTOP {
+            assert_eq!(layers(d.domain, SeriesKind::Model(ModelKind::Dtqn)), d.dtqn_layers);
+            assert_eq!(layers(d.domain, SeriesKind::Gate), d.dtqn_layers, "{}", d.domain);
+            for m in [ModelKind::Attn, ModelKind::Drqn, ModelKind::Dqn] {
+                assert_eq!(layers(d.domain, SeriesKind::Model(m)), 1, "{} {m:?}", d.domain);
+            }
+        }
+        assert_eq!(laptop_domain("gv-memory-5x5").unwrap().dtqn_layers, 2);
     }
 }

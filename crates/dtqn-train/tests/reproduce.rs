@@ -89,7 +89,7 @@ fn dry_run_prints_a_plan_and_an_estimate_for_every_id() {
 }
 
 /// At the laptop scale every panel's series share every setting but the network (DQN's window
-/// of one step aside), and each domain has its own row of `scale::LAPTOP`.
+/// of one step aside), and each domain has its own row of `scale::LAPTOP` (DTQN's depth too).
 #[test]
 fn laptop_series_of_a_panel_differ_only_in_the_network() {
     let out = Path::new("/nonexistent");
@@ -100,6 +100,9 @@ fn laptop_series_of_a_panel_differ_only_in_the_network() {
             assert_eq!(r.config.steps, row.steps, "{id} {}", r.domain);
             assert_eq!(r.config.train.target_update_period, row.target_update_period);
             assert_eq!(r.config.train.lr, row.lr);
+            let dtqn = r.config.model == dtqn_train::networks::ModelKind::Dtqn;
+            let layers = if dtqn { row.dtqn_layers } else { 1 };
+            assert_eq!(r.config.network.n_layers, layers, "{id} {}", r.series.key());
             let first = runs.iter().find(|o| o.domain == r.domain && o.seed == r.seed).unwrap();
             let (mut a, mut b) = (r.config.clone(), first.config.clone());
             for c in [&mut a, &mut b] {
