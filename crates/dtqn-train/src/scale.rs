@@ -129,8 +129,9 @@ pub fn laptop_domain(domain: &str) -> anyhow::Result<&'static LaptopDomain> {
 
 /// The laptop settings: d_model 32, one layer (DTQN's depth is set per domain after the series:
 /// [`Scale::config`]), 4 heads, 5,000 random prefill steps stored as training stores them, a
-/// 100,000-step buffer, the paper's γ, ε linear 1 → 0.1 over the first 30 % of the steps, 40 evaluations of 10 episodes (capped at 200 steps where the domain
-/// has no limit), and the domain's row of [`LAPTOP`].
+/// 100,000-step buffer, the paper's γ, ε linear 1 → 0.1 over the first 30 % of the steps, 40
+/// evaluations of 10 episodes (capped at 200 steps where the domain has no limit), and the
+/// domain's row of [`LAPTOP`].
 fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
     let d = laptop_domain(&c.env.name)?;
     c.steps = d.steps;
@@ -169,7 +170,6 @@ mod tests {
 
     #[test]
     fn dtqn_takes_its_domains_depth_and_the_baselines_keep_the_default() {
-        use crate::reproduce::SeriesKind;
         let layers =
             |domain, series| Scale::Laptop.config(domain, series, 1).unwrap().network.n_layers;
         for d in &LAPTOP {
