@@ -123,6 +123,8 @@ fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
     let (ok, stdout, err) = dtqn(&["eval", "--checkpoint", out_s, "--episodes", "4"]);
     assert!(ok, "{err}");
     assert!(stdout.contains("success_rate: "), "{stdout}");
+    // Every cue-corridor episode ends by the task (5 steps, no time limit here).
+    assert!(field(&stdout, "unfinished: ").starts_with("0 "), "{stdout}");
     let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
     assert!(config.contains("time_limit = 0") && config.contains("duration = 3"), "{config}");
     // --trace: one line per step, each with the greedy action of its own Q-values; the same
@@ -154,6 +156,36 @@ fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
     assert!(
         steps.iter().filter(|l| l.ends_with("terminated") || l.ends_with("truncated")).count() == 4
     );
+}
+
+/// `dtqn eval` counts the episodes that the step limit ended: with a 2-step limit no episode
+/// of the 5-step cue corridor can end by the task.
+#[test]
+fn eval_counts_the_episodes_the_step_limit_ended() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let cfg = dir.path().join("limited.toml");
+    std::fs::write(
+        &cfg,
+        "steps = 20\n[env]\ntime_limit = 2\n[dtqn]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\nprefill_steps = 50\ncontext_len = 4\n[eval]\nperiod = 10\nepisodes = 2\n",
+    )
+    .unwrap();
+    let (ok, _, err) = dtqn(&[
+        "train",
+        "--env",
+        "cue-corridor",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(ok, "{err}");
+    let (ok, stdout, err) =
+        dtqn(&["eval", "--checkpoint", out.to_str().unwrap(), "--episodes", "3"]);
+    assert!(ok, "{err}");
+    assert_eq!(field(&stdout, "episode_length: "), "2.00", "{stdout}");
+    assert!(field(&stdout, "unfinished: ").starts_with("3 "), "{stdout}");
 }
 
 /// The value after `key` on its line of `text`.

@@ -142,6 +142,7 @@ pub(super) fn cmd_eval(args: EvalArgs) -> anyhow::Result<()> {
     println!("success_rate: {:.4}", o.success_rate);
     println!("return: {:.4}", o.mean_return);
     println!("episode_length: {:.2}", o.mean_length);
+    println!("unfinished: {} (episodes ended by the step limit, not by the task)", o.unfinished);
     Ok(())
 }
 

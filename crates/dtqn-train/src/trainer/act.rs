@@ -53,6 +53,10 @@ pub struct EvalOutcome {
     pub mean_return: f64,
     /// Mean length.
     pub mean_length: f64,
+    /// Episodes that the step limit ended (the domain's time limit, or the evaluation's cap
+    /// where the domain has none) rather than the task: a policy that loops or stalls, told
+    /// apart from one that ends episodes with the wrong choice.
+    pub unfinished: usize,
 }
 
 /// Runs `episodes` greedy episodes of `net` on `env` (REFERENCE-BEHAVIOUR §4.7), then resets
@@ -73,6 +77,7 @@ pub fn evaluate<N: QNetwork>(
     let obs_dim = env.spec().observation.dim();
     let cap = env.spec().max_episode_steps.map_or(cap_without_limit, u64::from);
     let (mut successes, mut total_return, mut total_len) = (0usize, 0.0f64, 0u64);
+    let mut unfinished = 0;
     for episode in 1..=episodes {
         let first = env.reset(first_seed.take());
         let mut history = Vec::new();
@@ -80,6 +85,7 @@ pub fn evaluate<N: QNetwork>(
         let mut obs = first;
         let mut ret = 0.0f64;
         let mut last_success = None;
+        let mut terminated = false;
         let mut len = 0;
         let mut state = net.initial_state(device);
         while len < cap {
@@ -90,6 +96,7 @@ pub fn evaluate<N: QNetwork>(
             let step = env.step(a)?;
             ret += step.reward;
             last_success = step.success;
+            terminated = step.terminated;
             len += 1;
             if let Some(out) = trace.as_deref_mut() {
                 let end = if step.terminated {
@@ -114,6 +121,7 @@ pub fn evaluate<N: QNetwork>(
             obs = step.observation;
         }
         successes += usize::from(last_success == Some(true) || ret > 0.0);
+        unfinished += usize::from(!terminated);
         total_return += ret;
         total_len += len;
     }
@@ -124,6 +132,7 @@ pub fn evaluate<N: QNetwork>(
         success_rate: successes as f64 / n,
         mean_return: total_return / n,
         mean_length: total_len as f64 / n,
+        unfinished,
     })
 }
 
