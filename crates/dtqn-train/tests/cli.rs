@@ -163,14 +163,24 @@ fn an_existing_run_is_not_overwritten_and_eval_reads_its_checkpoint() {
 #[test]
 fn eval_counts_the_episodes_the_step_limit_ended() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("r");
-    let cfg = dir.path().join("limited.toml");
-    std::fs::write(
-        &cfg,
+    let out = train_cue_corridor(
+        dir.path(),
         "steps = 20\n[env]\ntime_limit = 2\n[dtqn]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\nprefill_steps = 50\ncontext_len = 4\n[eval]\nperiod = 10\nepisodes = 2\n",
-    )
-    .unwrap();
-    let (ok, _, err) = dtqn(&[
+        &[],
+    );
+    let (ok, stdout, err) =
+        dtqn(&["eval", "--checkpoint", out.to_str().unwrap(), "--episodes", "3"]);
+    assert!(ok, "{err}");
+    assert_eq!(field(&stdout, "episode_length: "), "2.00", "{stdout}");
+    assert!(field(&stdout, "unfinished: ").starts_with("3 "), "{stdout}");
+}
+
+/// Trains a run on the cue corridor with the config `toml` and `extra` flags into `dir/r`.
+fn train_cue_corridor(dir: &std::path::Path, toml: &str, extra: &[&str]) -> std::path::PathBuf {
+    let out = dir.join("r");
+    let cfg = dir.join("run.toml");
+    std::fs::write(&cfg, toml).unwrap();
+    let mut args = vec![
         "train",
         "--env",
         "cue-corridor",
@@ -179,13 +189,11 @@ fn eval_counts_the_episodes_the_step_limit_ended() {
         "--out",
         out.to_str().unwrap(),
         "-q",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let (ok, _, err) = dtqn(&args);
     assert!(ok, "{err}");
-    let (ok, stdout, err) =
-        dtqn(&["eval", "--checkpoint", out.to_str().unwrap(), "--episodes", "3"]);
-    assert!(ok, "{err}");
-    assert_eq!(field(&stdout, "episode_length: "), "2.00", "{stdout}");
-    assert!(field(&stdout, "unfinished: ").starts_with("3 "), "{stdout}");
+    out
 }
 
 /// The value after `key` on its line of `text`.
@@ -271,30 +279,11 @@ fn render_plays_random_and_typed_episodes() {
 #[test]
 fn variant_flags_reach_the_resolved_config() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("r");
-    let cfg = dir.path().join("small.toml");
-    std::fs::write(
-        &cfg,
+    let out = train_cue_corridor(
+        dir.path(),
         "steps = 5\n[dtqn]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\nprefill_steps = 40\ncontext_len = 4\n[eval]\nperiod = 5\nepisodes = 1\n",
-    )
-    .unwrap();
-    let (ok, _, err) = dtqn(&[
-        "train",
-        "--env",
-        "cue-corridor",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "-q",
-        "--gate",
-        "gru",
-        "--identity",
-        "--pos",
-        "sin",
-        "--last-only",
-    ]);
-    assert!(ok, "{err}");
+        &["--gate", "gru", "--identity", "--pos", "sin", "--last-only"],
+    );
     let text = std::fs::read_to_string(out.join("config.toml")).unwrap();
     for needle in [
         "gate = \"gru\"",
