@@ -43,6 +43,8 @@ pub struct EnvInfo {
     pub title: &'static str,
     /// The `d_model` the paper trained DTQN with on it (`None`: not a domain of the paper).
     pub paper_d_model: Option<usize>,
+    /// The largest return one episode can collect, whatever γ (see [`return_bound`]).
+    pub return_bound: Option<f64>,
     /// Spaces and default time limit.
     pub spec: EnvSpec,
 }
@@ -54,6 +56,9 @@ struct Entry {
     description: &'static str,
     title: &'static str,
     paper_d_model: Option<usize>,
+    /// Every step's reward is at most 0 except the one that ends an episode, so no discounted
+    /// return exceeds the largest final reward (less a step's penalty where there is one).
+    return_bound: Option<f64>,
     default_time_limit: Option<u32>,
     build: fn() -> Result<Box<dyn Environment>, EnvError>,
 }
@@ -86,6 +91,7 @@ const ENTRIES: &[Entry] = &[
         description: "Littman's Hallway: noisy navigation to a goal cell",
         title: "Hallway",
         paper_d_model: Some(64),
+        return_bound: Some(1.0),
         default_time_limit: None,
         build: || pomdp("hallway", HALLWAY, &HALLWAY_MODEL),
     },
@@ -96,6 +102,7 @@ const ENTRIES: &[Entry] = &[
         description: "HeavenHell: ask the priest which side heaven is on, then walk there",
         title: "Heaven hell",
         paper_d_model: Some(64),
+        return_bound: Some(1.0),
         default_time_limit: None,
         build: || pomdp("heavenhell", HEAVENHELL_3, &HEAVENHELL_MODEL),
     },
@@ -106,6 +113,7 @@ const ENTRIES: &[Entry] = &[
         description: "Gridverse Memory 5x5: see the beacon's colour, then take the exit of that colour",
         title: "Gridverse memory 5x5",
         paper_d_model: Some(128),
+        return_bound: Some(4.95),
         default_time_limit: Some(500),
         build: || Ok(Box::new(Gridverse::memory(5)?)),
     },
@@ -116,6 +124,7 @@ const ENTRIES: &[Entry] = &[
         description: "Gridverse Memory 7x7",
         title: "Gridverse memory 7x7",
         paper_d_model: Some(128),
+        return_bound: Some(4.95),
         default_time_limit: Some(500),
         build: || Ok(Box::new(Gridverse::memory(7)?)),
     },
@@ -126,6 +135,7 @@ const ENTRIES: &[Entry] = &[
         description: "Gridverse Memory 9x9",
         title: "Gridverse memory 9x9",
         paper_d_model: Some(128),
+        return_bound: Some(4.95),
         default_time_limit: Some(500),
         build: || Ok(Box::new(Gridverse::memory(9)?)),
     },
@@ -136,6 +146,7 @@ const ENTRIES: &[Entry] = &[
         description: "Gridverse Memory Four Rooms 7x7: random rooms, beacon and exits",
         title: "Gridverse four rooms 7x7",
         paper_d_model: Some(128),
+        return_bound: Some(4.95),
         default_time_limit: Some(500),
         build: || Ok(Box::new(Gridverse::four_rooms())),
     },
@@ -146,6 +157,7 @@ const ENTRIES: &[Entry] = &[
         description: "Car Flag: drive to the priest zone to learn which end is heaven",
         title: "Car flag",
         paper_d_model: Some(64),
+        return_bound: Some(1.0),
         default_time_limit: Some(200),
         build: || Ok(Box::new(CarFlag::new())),
     },
@@ -156,6 +168,7 @@ const ENTRIES: &[Entry] = &[
         description: "Memory Cards, 5 pairs: find each card's partner, one card shown at a time",
         title: "Memory cards",
         paper_d_model: Some(128),
+        return_bound: Some(0.0),
         default_time_limit: Some(50),
         build: || Ok(Box::new(MemoryCards::new(5)?)),
     },
@@ -166,6 +179,7 @@ const ENTRIES: &[Entry] = &[
         description: "Tiny memory probe: recall a cue after 3 blank steps (chance level 0.5)",
         title: "Cue corridor",
         paper_d_model: None,
+        return_bound: Some(1.0),
         default_time_limit: None,
         build: || Ok(Box::new(CueCorridor::new(3)?)),
     },
@@ -257,6 +271,23 @@ pub fn paper_d_model(name: &str) -> Option<usize> {
     find(name).and_then(|e| e.paper_d_model)
 }
 
+/// The largest return one episode of `name` (canonical, alias or parameterised) can collect:
+/// an upper bound on every true Q-value, so a network whose Q-values pass it overestimates.
+/// Heaven, a goal or the right flag pay 1 (Gridverse's right exit 5, less its step's 0.05) and
+/// every other step pays at most 0; in Memory Cards every step pays 0 or −1. `None` for a
+/// `pomdp:` file and unknown names.
+pub fn return_bound(name: &str) -> Option<f64> {
+    if let Some(e) = find(name) {
+        return e.return_bound;
+    }
+    let lower = name.to_ascii_lowercase();
+    match lower.rsplit_once('-')? {
+        ("memory-cards", n) if n.parse::<u32>().is_ok() => Some(0.0),
+        ("cue-corridor", n) if n.parse::<u32>().is_ok() => Some(1.0),
+        _ => None,
+    }
+}
+
 /// Every registered environment with its spaces and default time limit.
 pub fn list_envs() -> Vec<EnvInfo> {
     ENTRIES
@@ -268,6 +299,7 @@ pub fn list_envs() -> Vec<EnvInfo> {
             description: e.description,
             title: e.title,
             paper_d_model: e.paper_d_model,
+            return_bound: e.return_bound,
             spec: make_env(&EnvConfig::new(e.name)).expect("registered envs build").spec().clone(),
         })
         .collect()
@@ -400,5 +432,44 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Random play never collects more than a domain's bound from any step on (the largest
+    /// undiscounted return-to-go bounds every discounted one, the rewards before the last being
+    /// at most 0) and reaches it exactly, so the bound is neither too low nor loose.
+    #[test]
+    fn random_play_reaches_the_return_bound_and_never_passes_it() {
+        use rand::{Rng, SeedableRng};
+        for info in list_envs() {
+            let bound = info.return_bound.unwrap_or_else(|| panic!("{} has no bound", info.name));
+            assert_eq!(return_bound(info.name), Some(bound));
+            let cfg = EnvConfig { name: info.name.into(), time_limit: Some(300) };
+            let mut env = make_env(&cfg).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            let mut best = f64::NEG_INFINITY;
+            for episode in 0..400 {
+                env.reset(Some(episode));
+                let mut rewards = Vec::new();
+                loop {
+                    let s = env.step(rng.random_range(0..info.spec.n_actions)).unwrap();
+                    rewards.push(s.reward);
+                    if s.done() {
+                        break;
+                    }
+                }
+                let mut to_go = 0.0;
+                for r in rewards.iter().rev() {
+                    to_go += r;
+                    best = best.max(to_go);
+                }
+            }
+            assert!(best <= bound + 1e-9, "{}: a return of {best} passes {bound}", info.name);
+            assert!((best - bound).abs() < 1e-9, "{}: best {best}, bound {bound}", info.name);
+        }
+        assert_eq!(return_bound("Memory-5-v0"), Some(0.0));
+        assert_eq!(return_bound("memory-cards-3"), Some(0.0));
+        assert_eq!(return_bound("cue-corridor-7"), Some(1.0));
+        assert_eq!(return_bound("pomdp:x.pomdp"), None);
+        assert_eq!(return_bound("no-such-domain"), None);
     }
 }

@@ -13,6 +13,7 @@ pub mod figures;
 pub(crate) mod fs;
 pub mod lock;
 pub mod networks;
+pub mod overestimate;
 pub mod parity;
 pub mod parity_update;
 pub mod presets;

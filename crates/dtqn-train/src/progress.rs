@@ -82,6 +82,15 @@ impl Phase {
         }
     }
 
+    /// Prints a line (above the bar on a terminal; nothing when quiet).
+    pub fn line(&self, line: &str) {
+        match (&self.bar, self.mode) {
+            (_, Progress::Quiet) => {}
+            (Some(b), _) => b.println(line),
+            (None, _) => eprintln!("{line}"),
+        }
+    }
+
     /// Reports an evaluation (above the bar on a terminal).
     pub fn evaluation(&self, r: &EvalRecord, epsilon: f64) {
         let line = format!(
@@ -94,11 +103,7 @@ impl Phase {
             epsilon,
             r.hours
         );
-        match (&self.bar, self.mode) {
-            (_, Progress::Quiet) => {}
-            (Some(b), _) => b.println(line),
-            (None, _) => eprintln!("{line}"),
-        }
+        self.line(&line);
     }
 
     /// Ends the phase.

@@ -83,9 +83,12 @@ fn envs_lists_every_domain() {
         "Memory-5-v0",
         "MultiDiscrete([7; 10])",
         "dtqn/HeavenHell-v0",
+        "max return",
     ] {
         assert!(out.contains(name), "{out}");
     }
+    let gridverse = out.lines().find(|l| l.starts_with("gv-memory-5x5 ")).unwrap();
+    assert!(gridverse.contains(" 4.95 "), "{gridverse}");
 }
 
 #[test]
@@ -294,6 +297,44 @@ fn variant_flags_reach_the_resolved_config() {
         assert!(text.contains(needle), "{needle} missing in {text}");
     }
     assert_error(&["train", "--env", "cue-corridor", "--pos", "rope"], "rope");
+}
+
+/// The end of `dtqn train` reads the run's `losses.csv` and notes when a logged batch's q_max
+/// passed the largest return the domain can give (the cue corridor's 1): none on a healthy tiny
+/// run, and a count once a row says 1.5 (written in, as no run this small overestimates).
+#[test]
+fn train_notes_q_values_above_the_largest_return() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = "steps = 10\n[network]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\nprefill_steps = 40\ncontext_len = 4\n[eval]\nperiod = 5\nepisodes = 1\n";
+    let out = train_cue_corridor(dir.path(), toml, &[]);
+    let cfg = dir.path().join("run.toml");
+    let again = [
+        "train",
+        "--env",
+        "cue-corridor",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+        "--resume",
+    ];
+    let (ok, _, err) = dtqn(&again);
+    assert!(ok && !err.contains("note: q_max"), "{err}");
+    let path = out.join("losses.csv");
+    let mut rows: Vec<dtqn_analysis::LossRecord> = dtqn_analysis::read_csv(&path).unwrap();
+    assert_eq!(rows.len(), 2);
+    rows[1].q_max = 1.5;
+    let mut w = csv::Writer::from_path(&path).unwrap();
+    rows.iter().for_each(|r| w.serialize(r).unwrap());
+    w.flush().unwrap();
+    let (ok, _, err) = dtqn(&again);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("largest return cue-corridor can give (1) in 1 of 2 logged batches")
+            && err.contains("first at step 5, up to 1.50"),
+        "{err}"
+    );
 }
 
 /// A small network's config file in a fresh directory (kept alive by the returned guard).

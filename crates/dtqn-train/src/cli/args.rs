@@ -313,7 +313,9 @@ pub(super) struct ReproduceArgs {
 
 #[derive(clap::Args, Debug)]
 pub(super) struct EvalArgs {
-    /// A run directory or its checkpoint.bin.
+    /// A run directory or its checkpoint.bin: the run's last checkpoint, saved every
+    /// `checkpoint.every_evals` evaluations, so not the final weights when the number of
+    /// evaluations is not a multiple of it (the step it was saved after is printed).
     #[arg(long)]
     pub(super) checkpoint: PathBuf,
     /// Episodes [default: the run's eval.episodes].

@@ -62,17 +62,19 @@ pub fn main() -> ExitCode {
 
 fn cmd_envs() {
     println!(
-        "{:<24} {:<22} {:>7} {:>10}  {:<29} aliases",
-        "name", "observation", "actions", "time limit", "Python (gymnasium.make)"
+        "{:<24} {:<22} {:>7} {:>10} {:>10}  {:<29} aliases",
+        "name", "observation", "actions", "time limit", "max return", "Python (gymnasium.make)"
     );
     for e in list_envs() {
         let limit = e.spec.max_episode_steps.map_or("none".to_string(), |l| l.to_string());
+        let bound = e.return_bound.map_or("-".to_string(), |b| b.to_string());
         println!(
-            "{:<24} {:<22} {:>7} {:>10}  {:<29} {}",
+            "{:<24} {:<22} {:>7} {:>10} {:>10}  {:<29} {}",
             e.name,
             e.spec.observation.describe(),
             e.spec.n_actions,
             limit,
+            bound,
             format!("dtqn/{}", e.gymnasium_id),
             e.aliases.join(", ")
         );

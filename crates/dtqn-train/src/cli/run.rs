@@ -5,6 +5,7 @@ use super::args::{EvalArgs, ReproduceArgs, TrainArgs};
 use crate::config::{ModelKind, ResolvedConfig, RunConfig, paper_config};
 use crate::networks::CatalogueNetwork;
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
+use crate::overestimate::Overestimates;
 use crate::presets::preset;
 use crate::progress::Progress;
 use crate::trainer::{self, EvalOutcome, TrainOptions, evaluate, files, input_spec};
@@ -110,6 +111,14 @@ pub(super) fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
             last.mean_return,
             out.join(files::RESULTS).display()
         );
+    }
+    let losses = out.join(files::LOSSES);
+    if let (Some(bound), true) = (dtqn_envs::registry::return_bound(&cfg.env.name), losses.exists())
+    {
+        let rows: Vec<dtqn_analysis::LossRecord> = dtqn_analysis::read_csv(&losses)?;
+        if let Some(o) = Overestimates::of(&rows, bound) {
+            eprintln!("{}", o.summary(&cfg.env.name));
+        }
     }
     Ok(())
 }

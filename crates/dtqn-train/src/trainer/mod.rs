@@ -14,6 +14,7 @@ use crate::checkpoint::{self, EpisodeSnapshot, Snapshot};
 use crate::config::{PrefillMode, ResolvedConfig, RunConfig, TrainConfig};
 use crate::networks::CatalogueNetwork;
 use crate::networks::{NetworkChoice, WithNetwork, with_network};
+use crate::overestimate;
 use crate::progress::Progress;
 use crate::schedule::Epsilon;
 use crate::update_route::UpdateRoute;
@@ -273,7 +274,8 @@ impl<N: FusedUpdate> Loop<N> {
         Ok(())
     }
 
-    fn evaluate_and_log(&mut self, step: u64) -> anyhow::Result<EvalRecord> {
+    /// Evaluates greedily and appends a row to `results.csv` and to `losses.csv` (both returned).
+    fn evaluate_and_log(&mut self, step: u64) -> anyhow::Result<(EvalRecord, LossRecord)> {
         let seed = (!self.eval_env_seeded).then_some(self.cfg.seed);
         self.eval_env_seeded = true;
         let plain = self.policy.valid();
@@ -302,9 +304,10 @@ impl<N: FusedUpdate> Loop<N> {
         self.append_row(files::RESULTS, &record)?;
         let updates = self.loss_means[0].len() as u64;
         let means = self.loss_means.each_ref().map(RunningMean::mean);
-        self.append_row(files::LOSSES, &LossRecord::from_stats(step, updates, means))?;
+        let losses = LossRecord::from_stats(step, updates, means);
+        self.append_row(files::LOSSES, &losses)?;
         self.evals_done += 1;
-        Ok(record)
+        Ok((record, losses))
     }
 
     fn snapshot(&self, step_done: u64) -> anyhow::Result<Snapshot> {
@@ -708,12 +711,19 @@ fn train_in<C: QNetworkConfig<Network: FusedUpdate>>(
     bar.set(first_step);
     let loop_start = Instant::now();
     let mut last_success = None;
+    let mut q_bound = dtqn_envs::registry::return_bound(&lp.cfg.env.name);
     for step in first_step..steps {
         lp.train_step(step)?;
         if step % lp.cfg.eval.period == 0 {
-            let record = lp.evaluate_and_log(step)?;
+            let (record, losses) = lp.evaluate_and_log(step)?;
             bar.evaluation(&record, lp.epsilon.value());
             last_success = Some(record.success_rate);
+            if let Some(bound) =
+                q_bound.filter(|&b| overestimate::row_passes(step, losses.q_max, b))
+            {
+                bar.line(&overestimate::first_note(&lp.cfg.env.name, step, losses.q_max, bound));
+                q_bound = None;
+            }
             if lp.evals_done % lp.cfg.checkpoint.every_evals == 0 {
                 checkpoint::save(&ckpt_path, &lp.snapshot(step)?)?;
             }
