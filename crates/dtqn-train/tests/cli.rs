@@ -180,6 +180,15 @@ fn eval_counts_the_episodes_the_step_limit_ended() {
 
 /// Trains a run on the cue corridor with the config `toml` and `extra` flags into `dir/r`.
 fn train_cue_corridor(dir: &std::path::Path, toml: &str, extra: &[&str]) -> std::path::PathBuf {
+    train_cue_corridor_logged(dir, toml, extra).0
+}
+
+/// [`train_cue_corridor`], also returning what the command printed on stderr.
+fn train_cue_corridor_logged(
+    dir: &std::path::Path,
+    toml: &str,
+    extra: &[&str],
+) -> (std::path::PathBuf, String) {
     let out = dir.join("r");
     let cfg = dir.join("run.toml");
     std::fs::write(&cfg, toml).unwrap();
@@ -196,7 +205,7 @@ fn train_cue_corridor(dir: &std::path::Path, toml: &str, extra: &[&str]) -> std:
     args.extend_from_slice(extra);
     let (ok, _, err) = dtqn(&args);
     assert!(ok, "{err}");
-    out
+    (out, err)
 }
 
 /// The value after `key` on its line of `text`.
@@ -306,21 +315,8 @@ fn variant_flags_reach_the_resolved_config() {
 fn train_notes_q_values_above_the_largest_return() {
     let dir = tempfile::tempdir().unwrap();
     let toml = "steps = 10\n[network]\nd_model = 16\nn_heads = 2\nn_layers = 1\n[train]\nprefill_steps = 40\ncontext_len = 4\n[eval]\nperiod = 5\nepisodes = 1\n";
-    let out = train_cue_corridor(dir.path(), toml, &[]);
-    let cfg = dir.path().join("run.toml");
-    let again = [
-        "train",
-        "--env",
-        "cue-corridor",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "-q",
-        "--resume",
-    ];
-    let (ok, _, err) = dtqn(&again);
-    assert!(ok && !err.contains("note: q_max"), "{err}");
+    let (out, err) = train_cue_corridor_logged(dir.path(), toml, &[]);
+    assert!(!err.contains("note: q_max"), "{err}");
     let path = out.join("losses.csv");
     let mut rows: Vec<dtqn_analysis::LossRecord> = dtqn_analysis::read_csv(&path).unwrap();
     assert_eq!(rows.len(), 2);
@@ -328,8 +324,7 @@ fn train_notes_q_values_above_the_largest_return() {
     let mut w = csv::Writer::from_path(&path).unwrap();
     rows.iter().for_each(|r| w.serialize(r).unwrap());
     w.flush().unwrap();
-    let (ok, _, err) = dtqn(&again);
-    assert!(ok, "{err}");
+    let (_, err) = train_cue_corridor_logged(dir.path(), toml, &["--resume"]);
     assert!(
         err.contains("largest return cue-corridor can give (1) in 1 of 2 logged batches")
             && err.contains("first at step 5, up to 1.50"),
