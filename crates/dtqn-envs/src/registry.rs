@@ -194,16 +194,43 @@ fn find(name: &str) -> Option<&'static Entry> {
 /// A built environment with its default time limit.
 type Built = (Box<dyn Environment>, Option<u32>);
 
-/// Parameterised names: `memory-cards-N` (N pairs) and `cue-corridor-N` (N blank steps).
-fn parameterised(name: &str) -> Option<Result<Built, EnvError>> {
+/// A family of parameterised names, `PREFIX-N`.
+struct Family {
+    prefix: &'static str,
+    default_time_limit: Option<u32>,
+    /// As [`Entry`]'s, for every `N`.
+    return_bound: Option<f64>,
+    build: fn(u32) -> Result<Box<dyn Environment>, EnvError>,
+}
+
+/// `memory-cards-N` (N pairs) and `cue-corridor-N` (N blank steps).
+const FAMILIES: &[Family] = &[
+    Family {
+        prefix: "memory-cards",
+        default_time_limit: Some(50),
+        return_bound: Some(0.0),
+        build: |n| Ok(Box::new(MemoryCards::new(n as usize)?)),
+    },
+    Family {
+        prefix: "cue-corridor",
+        default_time_limit: None,
+        return_bound: Some(1.0),
+        build: |n| Ok(Box::new(CueCorridor::new(n)?)),
+    },
+];
+
+/// The family `name` belongs to, with its `N`.
+fn family(name: &str) -> Option<(&'static Family, u32)> {
     let lower = name.to_ascii_lowercase();
     let (prefix, n) = lower.rsplit_once('-')?;
     let n: u32 = n.parse().ok()?;
-    match prefix {
-        "memory-cards" => Some(MemoryCards::new(n as usize).map(|e| (Box::new(e) as _, Some(50)))),
-        "cue-corridor" => Some(CueCorridor::new(n).map(|e| (Box::new(e) as _, None))),
-        _ => None,
-    }
+    FAMILIES.iter().find(|f| f.prefix == prefix).map(|f| (f, n))
+}
+
+/// A parameterised name's environment and default time limit.
+fn parameterised(name: &str) -> Option<Result<Built, EnvError>> {
+    let (f, n) = family(name)?;
+    Some((f.build)(n).map(|e| (e, f.default_time_limit)))
 }
 
 /// The Gridverse task `name` names (canonical or alias), for drawing its grid.
@@ -277,14 +304,9 @@ pub fn paper_d_model(name: &str) -> Option<usize> {
 /// every other step pays at most 0; in Memory Cards every step pays 0 or −1. `None` for a
 /// `pomdp:` file and unknown names.
 pub fn return_bound(name: &str) -> Option<f64> {
-    if let Some(e) = find(name) {
-        return e.return_bound;
-    }
-    let lower = name.to_ascii_lowercase();
-    match lower.rsplit_once('-')? {
-        ("memory-cards", n) if n.parse::<u32>().is_ok() => Some(0.0),
-        ("cue-corridor", n) if n.parse::<u32>().is_ok() => Some(1.0),
-        _ => None,
+    match find(name) {
+        Some(e) => e.return_bound,
+        None => family(name)?.0.return_bound,
     }
 }
 
