@@ -265,6 +265,16 @@ impl ReplayBuffer {
         self.current = Some((0, pad_action));
     }
 
+    /// The action of the open episode's newest step (`None` before its first step).
+    pub fn last_action(&self) -> Option<u32> {
+        match self.current {
+            Some((t, _)) if t > 0 => {
+                Some(self.action[((self.pushed - 1) % self.slots as u64) as usize])
+            }
+            _ => None,
+        }
+    }
+
     /// Stores one step: `obs` = `o_t`, the action, reward and termination it led to, and
     /// `next_obs` = `o_{t+1}`. Pass `terminated = false` for a time-limit truncation.
     pub fn push(
@@ -412,6 +422,21 @@ mod tests {
         assert_eq!(b.dones, vec![0.0, 1.0, 1.0, 1.0]);
         assert_eq!(b.valid, vec![true, true, false, false]);
         assert_eq!(b.episode_lengths, vec![2]);
+    }
+
+    #[test]
+    fn the_last_action_is_the_open_episodes_newest() {
+        // Capacity 2, k 2: three slots, so the fourth push wraps around.
+        let mut buf = ReplayBuffer::new(2, 2, vec![9.0]).unwrap();
+        assert_eq!(buf.last_action(), None);
+        buf.begin_episode(3);
+        assert_eq!(buf.last_action(), None, "the padding action is not an action taken");
+        for (i, a) in [1, 0, 2, 1].into_iter().enumerate() {
+            buf.push(&[i as f32], a, 0.0, false, &[i as f32 + 1.0]).unwrap();
+            assert_eq!(buf.last_action(), Some(a));
+        }
+        buf.begin_episode(3);
+        assert_eq!(buf.last_action(), None, "a new episode has taken none");
     }
 
     #[test]

@@ -102,12 +102,23 @@ pub struct ExplorationConfig {
     /// Schedule "duration" D in steps; absent = `steps / 10` as in the reference.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub duration: Option<u64>,
+    /// Action repeat of the random steps (prefill and the ε draws): the probability that a
+    /// random step takes the episode's previous action instead of a uniform one, so random
+    /// episodes walk in runs (a run of repeats lasts about `1 / (1 − repeat)` steps). 0, the
+    /// reference's uniform draws, by default; not in the reference or the paper
+    /// (docs/REPRODUCTION.md, "Options the reference does not have").
+    #[serde(skip_serializing_if = "is_zero")]
+    pub repeat: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl ExplorationConfig {
     /// A truly linear schedule from `start` to `end` over `duration` steps.
     pub fn linear(start: f64, end: f64, duration: u64) -> Self {
-        Self { schedule: ScheduleKind::Linear, start, end, duration: Some(duration) }
+        Self { schedule: ScheduleKind::Linear, start, end, duration: Some(duration), repeat: 0.0 }
     }
 
     /// ε fixed at `eps` for the whole run.
@@ -118,7 +129,13 @@ impl ExplorationConfig {
 
 impl Default for ExplorationConfig {
     fn default() -> Self {
-        Self { schedule: ScheduleKind::Geometric, start: 1.0, end: 0.1, duration: None }
+        Self {
+            schedule: ScheduleKind::Geometric,
+            start: 1.0,
+            end: 0.1,
+            duration: None,
+            repeat: 0.0,
+        }
     }
 }
 
@@ -424,6 +441,7 @@ impl RunConfig {
             (0.0..=1.0).contains(&e.start) && (0.0..=1.0).contains(&e.end),
             "exploration.start and end must be in [0, 1]",
         )?;
+        check((0.0..1.0).contains(&e.repeat), "exploration.repeat must be in [0, 1)")?;
         check(self.eval.period >= 1, "eval.period must be at least 1")?;
         check(self.eval.episodes >= 1, "eval.episodes must be at least 1")?;
         check(self.eval.running_mean_window >= 1, "eval.running_mean_window must be at least 1")?;
@@ -455,6 +473,20 @@ mod tests {
         let again = c.clone().into_config().resolve().unwrap();
         assert_eq!(again, c);
         assert_eq!(RunConfig::from_toml(&c.to_toml(), "t").unwrap(), *c);
+    }
+
+    #[test]
+    fn action_repeat_is_off_unless_asked_and_checked() {
+        let plain = paper_config("heavenhell").unwrap();
+        assert_eq!(plain.exploration.repeat, 0.0);
+        // Off: config.toml is what it was before the option (runs made then still match a plan).
+        assert!(!plain.to_toml().contains("repeat"), "{}", plain.to_toml());
+        let mut on = plain.clone();
+        on.exploration.repeat = 0.5;
+        assert_eq!(RunConfig::from_toml(&on.to_toml(), "t").unwrap(), on);
+        on.exploration.repeat = 1.0;
+        let err = on.resolve().unwrap_err().to_string();
+        assert!(err.contains("exploration.repeat must be in [0, 1)"), "{err}");
     }
 
     #[test]

@@ -29,21 +29,35 @@ fn same_seed_same_results_other_seed_other_results() {
 }
 
 /// Also for the recurrent networks, whose acting state (LSTM state, previous action) is part of
-/// the checkpoint, and with tail windows, whose list of episode ends is part of the buffer.
+/// the checkpoint, with tail windows, whose list of episode ends is part of the buffer, and with
+/// action repeat, whose previous action the resumed run reads back from the buffer.
 #[test]
 fn resumed_run_equals_uninterrupted_run_in_process() {
     use dtqn_train::config::ModelKind;
+    let mut plain = String::new();
     for model in [ModelKind::Dtqn, ModelKind::Drqn, ModelKind::Adrqn] {
-        resume_equals_uninterrupted(model, false);
+        let losses = resume_equals_uninterrupted(model, false, 0.0);
+        if model == ModelKind::Dtqn {
+            plain = losses;
+        }
     }
-    resume_equals_uninterrupted(ModelKind::Dtqn, true);
+    resume_equals_uninterrupted(ModelKind::Dtqn, true, 0.0);
+    let repeating = resume_equals_uninterrupted(ModelKind::Dtqn, false, 0.5);
+    assert_ne!(repeating, plain, "exploration.repeat changed nothing");
 }
 
-fn resume_equals_uninterrupted(model: dtqn_train::config::ModelKind, tail_windows: bool) {
+/// Checks that a run stopped after step 500 and resumed writes what the uninterrupted run
+/// writes; returns the uninterrupted run's `losses.csv`.
+fn resume_equals_uninterrupted(
+    model: dtqn_train::config::ModelKind,
+    tail_windows: bool,
+    repeat: f64,
+) -> String {
     let (full, part) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let mut cfg = common::tiny(1_000);
     cfg.model = model;
     cfg.train.tail_windows = tail_windows;
+    cfg.exploration.repeat = repeat;
     // Evaluations at steps 0, 203, 406, …; checkpoints after every second one (203, 609). The
     // corridor's episodes last 5 steps and prefill is 500, so step 203 ends mid-episode: the
     // checkpoint must carry the open episode's acting state.
@@ -71,10 +85,9 @@ fn resume_equals_uninterrupted(model: dtqn_train::config::ModelKind, tail_window
         common::results_without_hours(full.path()),
         common::results_without_hours(part.path())
     );
-    assert_eq!(
-        std::fs::read_to_string(full.path().join("losses.csv")).unwrap(),
-        std::fs::read_to_string(part.path().join("losses.csv")).unwrap()
-    );
+    let losses = std::fs::read_to_string(full.path().join("losses.csv")).unwrap();
+    assert_eq!(losses, std::fs::read_to_string(part.path().join("losses.csv")).unwrap());
+    losses
 }
 
 #[test]

@@ -156,6 +156,8 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
         dtqn(&["reproduce", "fig9", "--scale", "smoke", "--jobs", "2", "--out", out]);
     assert!(ok, "{err}");
     assert!(err.contains("6 runs: 0 already finished, 6 to run"), "{err}");
+    // It ends with the runs' wall time and summed time, to lay beside the dry run's estimate.
+    assert!(err.contains("6 runs took ") && err.contains(" h (2 at a time), "), "{err}");
     for ext in ["png", "svg", "csv"] {
         let f = dir.path().join(format!("fig9/fig9.{ext}"));
         assert!(
@@ -186,6 +188,7 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     let (ok, stdout, err) = dtqn(&["reproduce", "table3", "--scale", "smoke", "--out", out]);
     assert!(ok, "{err}");
     assert!(err.contains("6 runs: 6 already finished, 0 to run"), "{err}");
+    assert!(!err.contains("runs took"), "nothing ran: {err}");
     let md = std::fs::read_to_string(dir.path().join("table3/table3.md")).unwrap();
     assert!(md.contains("| DTQN |") && md.contains("extrapolated"), "{md}{stdout}");
     // An interrupted run (no finished marker) is resumed, not redone.

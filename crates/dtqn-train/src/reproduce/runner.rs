@@ -155,6 +155,7 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
     let mut active: Vec<(std::process::Child, &PlannedRun, Instant)> = Vec::new();
     let mut done = skipped;
     let mut failures = Vec::new();
+    let (started_all, mut run_secs, ran) = (Instant::now(), 0.0, pending.len());
     loop {
         let mut deferred = 0;
         while active.len() < jobs.max(1) && deferred < pending.len() {
@@ -216,6 +217,7 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
             if let Some(status) = active[i].0.try_wait()? {
                 let (_, run, started) = active.remove(i);
                 done += 1;
+                run_secs += started.elapsed().as_secs_f64();
                 let what = format!("{} {} seed {}", run.domain, run.series.key(), run.seed);
                 if status.success() {
                     if !quiet {
@@ -236,8 +238,34 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
             }
         }
     }
+    if !quiet && ran > 0 {
+        eprintln!("{}", time_summary(ran, started_all.elapsed().as_secs_f64(), run_secs, jobs));
+    }
     if !failures.is_empty() {
         bail!("{} runs failed: {}", failures.len(), failures.join("; "));
     }
     Ok(())
+}
+
+/// The line `execute` ends with: the wall time of the `ran` runs and their summed time, in the
+/// units `--dry-run` estimates them in, so the two can be laid side by side.
+fn time_summary(ran: usize, wall_secs: f64, run_secs: f64, jobs: usize) -> String {
+    format!(
+        "{ran} runs took {:.2} h ({jobs} at a time), {:.2} h of one core summed over the runs \
+         (`--dry-run` estimates the summed time, without evaluations)",
+        wall_secs / 3600.0,
+        run_secs / 3600.0
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_time_summary_states_wall_and_summed_hours() {
+        let line = super::time_summary(24, 3_780.0, 7_200.0, 2);
+        assert!(
+            line.starts_with("24 runs took 1.05 h (2 at a time), 2.00 h of one core"),
+            "{line}"
+        );
+    }
 }

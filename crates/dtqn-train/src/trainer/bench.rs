@@ -8,7 +8,6 @@ use anyhow::bail;
 use dtqn_fused::FusedUpdate;
 use dtqn_model::QNetworkConfig;
 use dtqn_model::update::TdBatch;
-use rand::Rng;
 use std::path::Path;
 use std::time::Instant;
 
@@ -144,7 +143,7 @@ impl<N: FusedUpdate> Loop<N> {
         let first = self.env.reset(Some(self.cfg.seed));
         self.begin_episode(&first);
         for _ in 0..prefill.max(self.cfg.train.batch_size as u64) {
-            let a = self.explore_rng.random_range(0..self.n_actions);
+            let a = self.random_action();
             self.env_step(a)?;
         }
         let (mut act, mut env, mut sample, mut update) = (vec![], vec![], vec![], vec![]);

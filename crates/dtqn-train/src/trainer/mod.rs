@@ -157,12 +157,19 @@ impl<N: FusedUpdate> Loop<N> {
         self.act_state = self.policy.initial_state(&self.device);
     }
 
+    /// The action of a random step (prefill and the ε draws): uniform, or with
+    /// `exploration.repeat` the episode's previous action (the buffer's newest of the episode).
+    fn random_action(&mut self) -> usize {
+        let previous = self.replay.last_action().map(|a| a as usize);
+        let repeat = self.cfg.exploration.repeat;
+        crate::schedule::random_action(&mut self.explore_rng, self.n_actions, repeat, previous)
+    }
+
     /// The ε-greedy action; recurrent networks run their forward on random steps too, so that
     /// their state follows the episode (as the reference's DRQN agent does).
     fn choose_action(&mut self) -> usize {
         let random = self.explore_rng.random::<f64>() < self.epsilon.value();
-        let mut a =
-            if random { Some(self.explore_rng.random_range(0..self.n_actions)) } else { None };
+        let mut a = if random { Some(self.random_action()) } else { None };
         if a.is_none() || self.policy.acts_every_step() {
             let plain = self.policy.valid();
             let state = std::mem::replace(&mut self.act_state, plain.initial_state(&self.device));
@@ -691,7 +698,7 @@ fn train_in<C: QNetworkConfig<Network: FusedUpdate>>(
         });
         let bar = options.progress.phase("prefill", prefill);
         for i in 0..prefill {
-            let a = lp.explore_rng.random_range(0..lp.n_actions);
+            let a = lp.random_action();
             lp.env_step(a)?;
             if i % 256 == 0 {
                 bar.set(i);

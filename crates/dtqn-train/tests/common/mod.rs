@@ -22,6 +22,7 @@ pub fn tiny(steps: u64) -> RunConfig {
         start: 1.0,
         end: 0.05,
         duration: Some(800),
+        repeat: 0.0,
     };
     c.eval.period = 200;
     c.eval.episodes = 20;
