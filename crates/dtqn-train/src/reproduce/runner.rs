@@ -217,15 +217,12 @@ pub fn execute(runs: &[PlannedRun], jobs: usize, quiet: bool) -> anyhow::Result<
             if let Some(status) = active[i].0.try_wait()? {
                 let (_, run, started) = active.remove(i);
                 done += 1;
-                run_secs += started.elapsed().as_secs_f64();
+                let secs = started.elapsed().as_secs_f64();
+                run_secs += secs;
                 let what = format!("{} {} seed {}", run.domain, run.series.key(), run.seed);
                 if status.success() {
                     if !quiet {
-                        eprintln!(
-                            "[{done}/{}] {what}: {:.0} s",
-                            runs.len(),
-                            started.elapsed().as_secs_f64()
-                        );
+                        eprintln!("[{done}/{}] {what}: {secs:.0} s", runs.len());
                     }
                 } else {
                     failures.push(format!(
