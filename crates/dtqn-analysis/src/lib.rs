@@ -6,11 +6,13 @@
 //! * [`aggregate`] — align evaluation steps across seeds, mean and standard error, final
 //!   success rates;
 //! * [`plot`] — learning curves with error bands, heatmaps, attention bars (PNG and SVG);
-//! * [`table`] — Markdown and LaTeX tables, the aggregated CSV behind a figure.
+//! * [`table`] — Markdown and LaTeX tables, the aggregated CSV behind a figure;
+//! * [`stem`] — the file names written under an output stem.
 
 pub mod aggregate;
 pub mod plot;
 pub mod schema;
+pub mod stem;
 pub mod table;
 
 pub use aggregate::{

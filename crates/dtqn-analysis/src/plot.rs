@@ -209,9 +209,9 @@ pub fn write_line_figure(fig: &LineFigure, stem: &Path) -> Result<(), PlotError>
     fonts();
     let (cols, rows) = grid(fig.panels.len());
     let size = (panel_width(fig) * cols as u32, PANEL_H * rows as u32);
-    let png = stem.with_extension("png");
+    let png = crate::stem::file(stem, "png");
     draw_lines(&BitMapBackend::new(&png, size).into_drawing_area(), fig).map_err(err(&png))?;
-    let svg = stem.with_extension("svg");
+    let svg = crate::stem::file(stem, "svg");
     draw_lines(&SVGBackend::new(&svg, size).into_drawing_area(), fig).map_err(err(&svg))?;
     Ok(())
 }
@@ -297,10 +297,10 @@ pub fn write_heatmaps(maps: &[Heatmap], range: (f64, f64), stem: &Path) -> Resul
     }
     fonts();
     let size = (360 * maps.len() as u32, 414);
-    let png = stem.with_extension("png");
+    let png = crate::stem::file(stem, "png");
     draw_heatmaps(&BitMapBackend::new(&png, size).into_drawing_area(), maps, range)
         .map_err(err(&png))?;
-    let svg = stem.with_extension("svg");
+    let svg = crate::stem::file(stem, "svg");
     draw_heatmaps(&SVGBackend::new(&svg, size).into_drawing_area(), maps, range)
         .map_err(err(&svg))?;
     Ok(())
@@ -373,9 +373,9 @@ pub fn write_attention_bars(a: &AttentionBars, stem: &Path) -> Result<(), PlotEr
     fonts();
     let n = a.weights.len() as u32;
     let size = (90 + 34 * n.max(8), 40 + 34 * n);
-    let png = stem.with_extension("png");
+    let png = crate::stem::file(stem, "png");
     draw_attention(&BitMapBackend::new(&png, size).into_drawing_area(), a).map_err(err(&png))?;
-    let svg = stem.with_extension("svg");
+    let svg = crate::stem::file(stem, "svg");
     draw_attention(&SVGBackend::new(&svg, size).into_drawing_area(), a).map_err(err(&svg))?;
     Ok(())
 }
@@ -414,11 +414,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let short = dir.path().join("short");
         write_line_figure(&figure(&["DTQN", "DRQN"]), &short).unwrap();
-        assert_eq!(png_size(&short.with_extension("png")), (PANEL_W, PANEL_H));
+        assert_eq!(png_size(&crate::stem::file(&short, "png")), (PANEL_W, PANEL_H));
         let label = "DTQN [buffer_capacity = 500000; lr = 0.0001; target_update_period = 10000]";
         let long = dir.path().join("long");
         write_line_figure(&figure(&["DTQN", label]), &long).unwrap();
-        let (w, h) = png_size(&long.with_extension("png"));
+        let (w, h) = png_size(&crate::stem::file(&long, "png"));
         fonts();
         let text_w = LEGEND_FONT.into_font().box_size(label).unwrap().0;
         assert!(

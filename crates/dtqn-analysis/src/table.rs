@@ -84,8 +84,8 @@ impl Table {
 
     /// Writes `stem.md` and `stem.tex`.
     pub fn write(&self, stem: &Path) -> std::io::Result<()> {
-        std::fs::write(stem.with_extension("md"), self.markdown())?;
-        std::fs::write(stem.with_extension("tex"), self.latex())
+        std::fs::write(crate::stem::file(stem, "md"), self.markdown())?;
+        std::fs::write(crate::stem::file(stem, "tex"), self.latex())
     }
 }
 

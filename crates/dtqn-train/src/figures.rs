@@ -89,7 +89,7 @@ pub fn attention_figure(run: &PlannedRun, title: &str, stem: &Path) -> anyhow::R
         thumbnails: thumbs,
     };
     write_attention_bars(&bars, stem)?;
-    let mut f = crate::fs::create(stem.with_extension("csv"))?;
+    let mut f = crate::fs::create(dtqn_analysis::stem::file(stem, "csv"))?;
     writeln!(f, "step,position,weight")?;
     for (t, row) in weights.iter().enumerate() {
         for (j, w) in row.iter().enumerate() {
@@ -142,7 +142,7 @@ pub fn position_figure(runs: &[PlannedRun], stem: &Path) -> anyhow::Result<()> {
         n: k,
     });
     write_heatmaps(&maps, (-1.0, 1.0), stem)?;
-    let mut f = crate::fs::create(stem.with_extension("csv"))?;
+    let mut f = crate::fs::create(dtqn_analysis::stem::file(stem, "csv"))?;
     writeln!(f, "panel,i,j,cosine")?;
     for m in &maps {
         for i in 0..m.n {

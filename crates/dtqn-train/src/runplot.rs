@@ -200,11 +200,11 @@ pub fn plot_runs(
         crate::fs::create_dir_all(parent)?;
     }
     plot::write_line_figure(&fig, stem)?;
-    write_aggregated_csv(&fig, &stem.with_extension("csv"))?;
-    crate::fs::write(stem.with_extension("md"), &table)?;
+    write_aggregated_csv(&fig, &dtqn_analysis::stem::file(stem, "csv"))?;
+    crate::fs::write(dtqn_analysis::stem::file(stem, "md"), &table)?;
     print!("{table}");
     for e in ["png", "svg", "csv", "md"] {
-        println!("wrote {}", stem.with_extension(e).display());
+        println!("wrote {}", dtqn_analysis::stem::file(stem, e).display());
     }
     Ok(())
 }

@@ -269,6 +269,20 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     series.dedup();
     assert_eq!(series, ["DRQN (seed 1)", "DRQN (seed 2)", "DTQN (seed 1)", "DTQN (seed 2)"]);
     assert!(rows.iter().all(|r| r.seeds == 1));
+    // A stem with a dot is kept whole; an extension the plot writes, typed at the end, is not
+    // doubled.
+    for (typed, stem) in
+        [("plot/repeat-0.5-curves", "plot/repeat-0.5-curves"), ("plot/c.png", "plot/c")]
+    {
+        let typed = format!("{out}/{typed}");
+        let (ok, _, err) = dtqn(&["plot", "--out", typed.as_str(), dirs[0].as_str()]);
+        assert!(ok, "{err}");
+        for e in ["png", "svg", "csv", "md"] {
+            let file = dir.path().join(format!("{stem}.{e}"));
+            assert!(file.is_file(), "{} not written for --out {typed}", file.display());
+        }
+    }
+    assert!(!dir.path().join("plot/repeat-0.png").exists());
 
     // The reference's own results.csv beside our DTQN runs: one more series, and a table.
     let reference = dir.path().join("ref_results.csv");

@@ -77,7 +77,8 @@ pub(super) enum Command {
         /// drawn beside the runs as one more series, its files aggregated as seeds (repeatable).
         #[arg(long)]
         reference: Vec<PathBuf>,
-        /// Output stem: writes STEM.png, STEM.svg and STEM.csv.
+        /// Output stem: writes STEM.png, STEM.svg, STEM.csv and STEM.md (a dot in STEM is kept;
+        /// one of those extensions typed at the end is taken off).
         #[arg(long)]
         out: PathBuf,
         /// Plot the raw evaluations instead of the 10-evaluation running means.

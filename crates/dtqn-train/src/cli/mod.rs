@@ -41,9 +41,13 @@ pub fn main() -> ExitCode {
         Command::Bench { network, steps, prefill } => cmd_bench(&network, steps, prefill),
         Command::BenchUpdate { network, reps, warmup } => cmd_bench_update(&network, reps, warmup),
         Command::Reproduce(a) => cmd_reproduce(a),
-        Command::Plot { runs, reference, out, raw, per_seed } => {
-            crate::runplot::plot_runs(&runs, &reference, &out, raw, per_seed)
-        }
+        Command::Plot { runs, reference, out, raw, per_seed } => crate::runplot::plot_runs(
+            &runs,
+            &reference,
+            &dtqn_analysis::stem::from_user(&out),
+            raw,
+            per_seed,
+        ),
         Command::ImportTorch { file, network, out } => cmd_import_torch(&file, &network, &out),
         Command::Render { env, seed, typed, max_steps, png } => match png {
             Some(path) => crate::render::gridverse_png(&env, seed, &path)

@@ -84,12 +84,15 @@ pub fn draw(
             let y_range = if metric == Metric::MeanReturn { (-30.0, 5.0) } else { (0.0, 1.0) };
             let fig = LineFigure { panels: drawn, y_label: metric.label().into(), y_range };
             plot::write_line_figure(&fig, &stem)?;
-            write_aggregated_csv(&LineFigure { panels, ..fig }, &stem.with_extension("csv"))?;
-            written.extend(["png", "svg", "csv"].map(|e| stem.with_extension(e)));
+            write_aggregated_csv(
+                &LineFigure { panels, ..fig },
+                &dtqn_analysis::stem::file(&stem, "csv"),
+            )?;
+            written.extend(["png", "svg", "csv"].map(|e| dtqn_analysis::stem::file(&stem, e)));
         }
         FigureKind::Gridverse => {
             crate::render::figure3(1, &stem)?;
-            written.extend(["png", "svg"].map(|e| stem.with_extension(e)));
+            written.extend(["png", "svg"].map(|e| dtqn_analysis::stem::file(&stem, e)));
         }
         FigureKind::Attention => {
             let run = runs.first().context("an attention figure needs its run")?;
@@ -98,23 +101,23 @@ pub fn draw(
                 &format!("{} — {}", spec.id, title(run.domain)),
                 &stem,
             )?;
-            written.extend(["png", "svg", "csv"].map(|e| stem.with_extension(e)));
+            written.extend(["png", "svg", "csv"].map(|e| dtqn_analysis::stem::file(&stem, e)));
         }
         FigureKind::Positions => {
             crate::figures::position_figure(runs, &stem)?;
-            written.extend(["png", "svg", "csv"].map(|e| stem.with_extension(e)));
+            written.extend(["png", "svg", "csv"].map(|e| dtqn_analysis::stem::file(&stem, e)));
         }
         FigureKind::Ablations => {
             ablation_table(spec, runs)?.write(&stem)?;
-            written.extend(["md", "tex"].map(|e| stem.with_extension(e)));
+            written.extend(["md", "tex"].map(|e| dtqn_analysis::stem::file(&stem, e)));
         }
         FigureKind::Hyperparameters => {
             hyperparameter_table(spec, scale)?.write(&stem)?;
-            written.extend(["md", "tex"].map(|e| stem.with_extension(e)));
+            written.extend(["md", "tex"].map(|e| dtqn_analysis::stem::file(&stem, e)));
         }
         FigureKind::ModelComparison => {
             model_table(runs)?.write(&stem)?;
-            written.extend(["md", "tex"].map(|e| stem.with_extension(e)));
+            written.extend(["md", "tex"].map(|e| dtqn_analysis::stem::file(&stem, e)));
         }
     }
     Ok(written)
