@@ -43,7 +43,11 @@ fn label_of(cfg: &RunConfig) -> String {
 /// not one series: each such label gets the settings that set its runs apart, as
 /// `DTQN [lr = 0.0001]` beside `DTQN [lr = 0.0003]`. A setting sets a run apart when some other
 /// run of its group lacks it, so with three or more variants the common base is labelled with
-/// its own values of every setting the others change, never with nothing.
+/// its own values of every setting the others change, never with nothing; a run that leaves at
+/// its default what the others set (a line its config does not write) is labelled
+/// `[KEY = default]`. Every such setting is named, however many, so two runs of other settings
+/// never share a label (a label is a series: once only the first three were named, and runs
+/// that differed further down their config were drawn as one curve).
 fn distinguish_settings(runs: &mut [(String, RunConfig, Vec<EvalRecord>)]) {
     let settings = |c: &RunConfig| RunConfig { seed: 0, ..c.clone() }.to_toml();
     let keys: Vec<(String, String)> =
@@ -55,11 +59,23 @@ fn distinguish_settings(runs: &mut [(String, RunConfig, Vec<EvalRecord>)]) {
         if others.is_empty() {
             continue;
         }
-        let own: Vec<&str> = mine
+        let mut own: Vec<String> = mine
             .lines()
             .filter(|l| others.iter().any(|t| !t.lines().any(|x| x == *l)))
-            .take(3)
+            .map(str::to_string)
             .collect();
+        if own.is_empty() {
+            // Every line of mine is in every other run: they add settings that mine leaves at
+            // their defaults (an option written only when set, as `repeat = 0.5`).
+            let key = |l: &str| l.split(" = ").next().unwrap_or(l).to_string();
+            let mut added: Vec<String> = others
+                .iter()
+                .flat_map(|t| t.lines().filter(|l| !mine.lines().any(|x| x == *l)).map(key))
+                .collect();
+            added.sort();
+            added.dedup();
+            own = added.into_iter().map(|k| format!("{k} = default")).collect();
+        }
         label.push_str(&format!(" [{}]", own.join("; ")));
     }
 }
@@ -280,6 +296,25 @@ mod tests {
                 format!("DTQN [buffer_capacity = {b2}; lr = 0.0003]"),
             ]
         );
+        // An option written only when set (`exploration.repeat`): the run without it is named
+        // by its default, not by nothing (once `DTQN []`).
+        let mut repeat = with(1, 3e-4);
+        repeat.1.exploration.repeat = 0.5;
+        let mut pair = vec![with(1, 3e-4), repeat];
+        distinguish_settings(&mut pair);
+        let labels: Vec<&str> = pair.iter().map(|r| r.0.as_str()).collect();
+        assert_eq!(labels, ["DTQN [repeat = default]", "DTQN [repeat = 0.5]"]);
+        // Runs that share their first three differences and differ in a fourth stay apart.
+        let far = |episodes| {
+            let mut c = with(1, 1e-4);
+            c.1.train.batch_size = 16;
+            c.1.train.gamma = 0.9;
+            c.1.eval.episodes = episodes;
+            c
+        };
+        let mut four = vec![with(1, 3e-4), far(5), far(20)];
+        distinguish_settings(&mut four);
+        assert_ne!(four[1].0, four[2].0, "{:?}", four.iter().map(|r| &r.0).collect::<Vec<_>>());
         // Seeds alone set nothing apart.
         let mut same = vec![with(1, 3e-4), with(2, 3e-4)];
         distinguish_settings(&mut same);
