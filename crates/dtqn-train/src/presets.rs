@@ -93,7 +93,7 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "smoke-heavenhell",
-        description: "small, fast DTQN on HeavenHell (300k steps, ~25 min on a 2-core CPU; see docs/BENCHMARKS.md)",
+        description: "small DTQN on HeavenHell (300k steps: 25 min at ~200 steps/s, 55 at ~90 on slower 2-core CPUs; solves 2 of seeds 1-5; see docs/BENCHMARKS.md)",
         build: smoke_heavenhell,
     },
     Preset {
