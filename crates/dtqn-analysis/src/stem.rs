@@ -17,6 +17,11 @@ pub fn file(stem: impl AsRef<Path>, ext: &str) -> PathBuf {
     PathBuf::from(name)
 }
 
+/// [`file`] for each of `exts`, in order.
+pub fn files(stem: impl AsRef<Path>, exts: &[&str]) -> Vec<PathBuf> {
+    exts.iter().map(|e| file(stem.as_ref(), e)).collect()
+}
+
 /// A stem from what a user typed: one of the [`WRITTEN`] extensions at the end is taken off
 /// (`--out curves.png` writes `curves.png`, `curves.svg`, …), any other dot is kept.
 pub fn from_user(out: &Path) -> PathBuf {

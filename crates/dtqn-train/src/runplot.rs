@@ -219,8 +219,8 @@ pub fn plot_runs(
     write_aggregated_csv(&fig, &dtqn_analysis::stem::file(stem, "csv"))?;
     crate::fs::write(dtqn_analysis::stem::file(stem, "md"), &table)?;
     print!("{table}");
-    for e in ["png", "svg", "csv", "md"] {
-        println!("wrote {}", dtqn_analysis::stem::file(stem, e).display());
+    for f in dtqn_analysis::stem::files(stem, &["png", "svg", "csv", "md"]) {
+        println!("wrote {}", f.display());
     }
     Ok(())
 }

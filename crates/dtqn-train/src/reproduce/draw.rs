@@ -88,11 +88,11 @@ pub fn draw(
                 &LineFigure { panels, ..fig },
                 &dtqn_analysis::stem::file(&stem, "csv"),
             )?;
-            written.extend(["png", "svg", "csv"].map(|e| dtqn_analysis::stem::file(&stem, e)));
+            written.extend(dtqn_analysis::stem::files(&stem, &["png", "svg", "csv"]));
         }
         FigureKind::Gridverse => {
             crate::render::figure3(1, &stem)?;
-            written.extend(["png", "svg"].map(|e| dtqn_analysis::stem::file(&stem, e)));
+            written.extend(dtqn_analysis::stem::files(&stem, &["png", "svg"]));
         }
         FigureKind::Attention => {
             let run = runs.first().context("an attention figure needs its run")?;
@@ -101,23 +101,23 @@ pub fn draw(
                 &format!("{} — {}", spec.id, title(run.domain)),
                 &stem,
             )?;
-            written.extend(["png", "svg", "csv"].map(|e| dtqn_analysis::stem::file(&stem, e)));
+            written.extend(dtqn_analysis::stem::files(&stem, &["png", "svg", "csv"]));
         }
         FigureKind::Positions => {
             crate::figures::position_figure(runs, &stem)?;
-            written.extend(["png", "svg", "csv"].map(|e| dtqn_analysis::stem::file(&stem, e)));
+            written.extend(dtqn_analysis::stem::files(&stem, &["png", "svg", "csv"]));
         }
         FigureKind::Ablations => {
             ablation_table(spec, runs)?.write(&stem)?;
-            written.extend(["md", "tex"].map(|e| dtqn_analysis::stem::file(&stem, e)));
+            written.extend(dtqn_analysis::stem::files(&stem, &["md", "tex"]));
         }
         FigureKind::Hyperparameters => {
             hyperparameter_table(spec, scale)?.write(&stem)?;
-            written.extend(["md", "tex"].map(|e| dtqn_analysis::stem::file(&stem, e)));
+            written.extend(dtqn_analysis::stem::files(&stem, &["md", "tex"]));
         }
         FigureKind::ModelComparison => {
             model_table(runs)?.write(&stem)?;
-            written.extend(["md", "tex"].map(|e| dtqn_analysis::stem::file(&stem, e)));
+            written.extend(dtqn_analysis::stem::files(&stem, &["md", "tex"]));
         }
     }
     Ok(written)
