@@ -34,7 +34,8 @@ fn demo() -> RunConfig {
 /// prefill steps, a uniformly random behaviour policy throughout (ε = 1; Q-learning is
 /// off-policy and evaluation is greedy), and tail windows, so the rewarding last transition of
 /// each episode is in as many windows as every other one. 300,000 steps, about 25 minutes on a
-/// 2-core CPU. See docs/BENCHMARKS.md for its curve and what else was tried.
+/// 2-core CPU. See docs/BENCHMARKS.md for its curve and what else was tried; it solves 2 of
+/// seeds 1–5, [`laptop_heavenhell`] (built on it) 4.
 fn smoke_heavenhell() -> RunConfig {
     let mut c = paper_config("heavenhell").expect("registered");
     c.steps = 300_000;
@@ -53,6 +54,19 @@ fn smoke_heavenhell() -> RunConfig {
     c.train.prefill = PrefillMode::Aligned;
     c.exploration = ExplorationConfig::constant(1.0);
     c.eval.period = 5_000;
+    c
+}
+
+/// HeavenHell across seeds, the successor of `smoke-heavenhell`: that preset with the paper's
+/// two layers and action repeat 0.5 on the random steps (an option of this project: a random
+/// step repeats the episode's previous action half the time), 150,000 steps after the 100,000
+/// prefill steps. Its five seeds, their minutes and what else was tried are in
+/// docs/results/laptop-heavenhell/README.md.
+fn laptop_heavenhell() -> RunConfig {
+    let mut c = smoke_heavenhell();
+    c.steps = 150_000;
+    c.network.n_layers = 2;
+    c.exploration.repeat = 0.5;
     c
 }
 
@@ -92,8 +106,13 @@ pub const PRESETS: &[Preset] = &[
         build: demo,
     },
     Preset {
+        name: "laptop-heavenhell",
+        description: "DTQN on HeavenHell, 4 of seeds 1-5 solved (two layers, action repeat 0.5, 150k steps: 40-65 min on a 2-core CPU; docs/results/laptop-heavenhell)",
+        build: laptop_heavenhell,
+    },
+    Preset {
         name: "smoke-heavenhell",
-        description: "small DTQN on HeavenHell (300k steps: 25 min at ~200 steps/s, 55 at ~90 on slower 2-core CPUs; solves 2 of seeds 1-5; see docs/BENCHMARKS.md)",
+        description: "one-layer DTQN on HeavenHell, laptop-heavenhell's predecessor (300k steps: 25 min at ~200 steps/s, 55 at ~90; solves 2 of seeds 1-5; docs/BENCHMARKS.md)",
         build: smoke_heavenhell,
     },
     Preset {
@@ -153,6 +172,23 @@ mod tests {
         for p in PRESETS {
             let c = preset(p.name).unwrap().resolve().unwrap();
             assert_eq!(base.overlay_toml(&c.to_toml(), "full").unwrap(), *c, "{}", p.name);
+        }
+    }
+
+    /// The runs the laptop-heavenhell README tabulates are this preset's: each committed
+    /// `config.toml` is the preset's resolved config with the run's seed, so a change to the
+    /// preset that leaves its table behind fails here.
+    #[test]
+    fn the_laptop_heavenhell_table_is_of_the_preset() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../docs/results/laptop-heavenhell");
+        for seed in 1..=5 {
+            let path = dir.join(format!("seed-{seed}/config.toml"));
+            let text = std::fs::read_to_string(&path)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let run = RunConfig::from_toml(&text, "run").unwrap();
+            let want = RunConfig { seed, ..preset("laptop-heavenhell").unwrap() };
+            assert_eq!(run, *want.resolve().unwrap(), "seed {seed}");
         }
     }
 
