@@ -176,20 +176,27 @@ mod tests {
     }
 
     /// The runs the laptop-heavenhell README tabulates are this preset's: each committed
-    /// `config.toml` is the preset's resolved config with the run's seed, so a change to the
-    /// preset that leaves its table behind fails here.
+    /// `seed-N/config.toml` is the preset's resolved config with seed N (seeds 1–5 at least),
+    /// so a change to the preset that leaves its table behind fails here.
     #[test]
     fn the_laptop_heavenhell_table_is_of_the_preset() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../docs/results/laptop-heavenhell");
-        for seed in 1..=5 {
-            let path = dir.join(format!("seed-{seed}/config.toml"));
-            let text = std::fs::read_to_string(&path)
-                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let mut seeds = Vec::new();
+        for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            let Some(seed) = name.strip_prefix("seed-") else { continue };
+            let seed: u64 = seed.parse().unwrap_or_else(|_| panic!("{name}: not seed-N"));
+            let text = std::fs::read_to_string(path.join("config.toml"))
+                .unwrap_or_else(|e| panic!("{name}/config.toml: {e}"));
             let run = RunConfig::from_toml(&text, "run").unwrap();
             let want = RunConfig { seed, ..preset("laptop-heavenhell").unwrap() };
-            assert_eq!(run, *want.resolve().unwrap(), "seed {seed}");
+            assert_eq!(run, *want.resolve().unwrap(), "{name}");
+            seeds.push(seed);
         }
+        seeds.sort_unstable();
+        assert!(seeds.starts_with(&[1, 2, 3, 4, 5]), "seeds found: {seeds:?}");
     }
 
     #[test]
