@@ -60,7 +60,7 @@ fn smoke_heavenhell() -> RunConfig {
 /// HeavenHell across seeds, the successor of `smoke-heavenhell`: that preset with the paper's
 /// two layers and action repeat 0.5 on the random steps (an option of this project: a random
 /// step repeats the episode's previous action half the time), 150,000 steps after the 100,000
-/// prefill steps. Its five seeds, their minutes and what else was tried are in
+/// prefill steps. Its seeds, their minutes and what else was tried are in
 /// docs/results/laptop-heavenhell/README.md.
 fn laptop_heavenhell() -> RunConfig {
     let mut c = smoke_heavenhell();
