@@ -4,11 +4,12 @@
 //! The GRU-type combine gates, where a DTQN has them, are `crate::gate`'s.
 
 use crate::attn16;
+use crate::causal;
 use crate::gate::{GateCache, HostGate};
 use crate::host::{EmbeddingCache, GradList, HostEmbedding, HostHead, HostLinear, HostParam};
 use crate::kernels::{
-    Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, matmul, padded,
-    relu_mask, relu_masked, relu_masked_bias,
+    Buf, MatRef, NormCache, Residual, add_relu, layer_norm, layer_norm_backward, padded, relu_mask,
+    relu_masked, relu_masked_bias,
 };
 use crate::{HostNet, Inputs};
 use burn::nn::{LayerNorm, Linear};
@@ -352,7 +353,8 @@ impl HostDtqn {
 
     /// Causal multi-head attention on packed `qkv` (`[B·L, 3d]`, q then k then v): the
     /// probabilities `[B, H, L, L]` and the context `[B·L, d]`. 16-wide heads use the AVX-512
-    /// kernels of [`attn16`] where the CPU has them; others small matrix products.
+    /// kernels of [`attn16`] where the CPU has them; others [`causal`]'s products on the causal
+    /// block.
     fn attention(&self, qkv: &[f32], b: usize, l: usize) -> (Buf, Buf) {
         let (d, h) = (self.d, self.heads);
         let dh = d / h;
@@ -378,14 +380,10 @@ impl HostDtqn {
             for hi in 0..h {
                 let base = bi * l * 3 * d + hi * dh;
                 let po = (bi * h + hi) * l * lp;
-                let q = qkv_m.at(base);
-                let k = qkv_m.at(base + d);
-                let v = qkv_m.at(base + 2 * d);
-                // Pᵀ = softmax(K·Qᵀ) column-wise; ctx = P·V.
-                matmul(&mut p, po, lp, false, (l, l, dh), k, q.t(), 1.0);
-                attn16::softmax(&mut p[po..po + l * lp], l, scale);
-                let pm = MatRef::rows(&p, lp).at(po).t();
-                matmul(&mut ctx, bi * l * d + hi * dh, d, false, (l, dh, l), pm, v, 1.0);
+                let (q, k, v) = (qkv_m.at(base), qkv_m.at(base + d), qkv_m.at(base + 2 * d));
+                let views = causal::HeadViews { q, k, v, l, dh };
+                let pt = &mut p[po..po + l * lp];
+                causal::forward(views, scale, pt, &mut ctx, bi * l * d + hi * dh, d);
             }
         }
         (p, ctx)
@@ -419,16 +417,10 @@ impl HostDtqn {
                 let base = bi * l * 3 * d + hi * dh;
                 let po = (bi * h + hi) * l * lp;
                 let (q, k, v) = (qkv_m.at(base), qkv_m.at(base + d), qkv_m.at(base + 2 * d));
+                let views = causal::HeadViews { q, k, v, l, dh };
                 let dc = dctx_m.at(bi * l * d + hi * dh);
-                let pt = MatRef::rows(p, lp).at(po);
-                // With Pᵀ stored: dV = Pᵀ·dC, dPᵀ = V·dCᵀ, dSᵀ = softmax'(dPᵀ),
-                // dQ = (dSᵀ)ᵀ·K·s, dK = dSᵀ·Q·s.
-                matmul(&mut dqkv, base + 2 * d, 3 * d, false, (l, dh, l), pt, dc, 1.0);
-                matmul(&mut ds, 0, lp, false, (l, l, dh), v, dc.t(), 1.0);
-                attn16::softmax_backward(&mut ds, &p[po..po + l * lp], l);
-                let dst = MatRef::rows(&ds, lp);
-                matmul(&mut dqkv, base, 3 * d, false, (l, dh, l), dst.t(), k, scale);
-                matmul(&mut dqkv, base + d, 3 * d, false, (l, dh, l), dst, q, scale);
+                let pt = &p[po..po + l * lp];
+                causal::backward(views, scale, pt, dc, &mut ds, &mut dqkv, (base, d, 3 * d));
             }
         }
         dqkv

@@ -20,6 +20,7 @@
 //! crate: without it the autodiff update runs unchanged.
 //!
 //! Files: `dtqn.rs` and `attn16.rs` (DTQN's passes, the AVX-512 attention for 16-wide heads),
+//! `causal.rs` (one head's attention elsewhere, on the causal block only),
 //! `gate.rs` (DTQN's GRU-type combine gate),
 //! `attn.rs` (ATTN's host copy, which runs DTQN's passes without LayerNorms),
 //! `drqn.rs` (DRQN's, ADRQN's and DARQN's), `soft_attention.rs` (DARQN's attention step),
@@ -28,6 +29,7 @@
 
 mod attn;
 mod attn16;
+mod causal;
 mod drqn;
 mod dtqn;
 mod gate;

@@ -23,6 +23,16 @@ impl<'a> MatRef<'a> {
         Self { off: self.off + off, ..self }
     }
 
+    /// The rows from `r` on.
+    pub fn from_row(self, r: usize) -> Self {
+        self.at(r * self.rs)
+    }
+
+    /// The columns from `c` on.
+    pub fn from_col(self, c: usize) -> Self {
+        self.at(c * self.cs)
+    }
+
     /// The transpose (no copy).
     pub fn t(self) -> Self {
         Self { rs: self.cs, cs: self.rs, ..self }
