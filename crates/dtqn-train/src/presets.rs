@@ -60,8 +60,8 @@ fn smoke_heavenhell() -> RunConfig {
 /// HeavenHell across seeds, the successor of `smoke-heavenhell`: that preset with the paper's
 /// two layers and action repeat 0.5 on the random steps (an option of this project: a random
 /// step repeats the episode's previous action half the time), 150,000 steps after the 100,000
-/// prefill steps. Its seeds, their minutes and what else was tried are in
-/// docs/results/laptop-heavenhell/README.md.
+/// prefill steps; the laptop scale's HeavenHell settings (`crate::scale::LAPTOP`). Its seeds,
+/// their minutes and what else was tried are in docs/results/laptop-heavenhell/README.md.
 fn laptop_heavenhell() -> RunConfig {
     let mut c = smoke_heavenhell();
     c.steps = 150_000;
@@ -175,13 +175,14 @@ mod tests {
         }
     }
 
-    /// The runs the laptop-heavenhell README tabulates are this preset's: each committed
+    /// The runs the laptop-heavenhell README tabulates (fig2's HeavenHell DTQN runs at the
+    /// laptop scale, which takes this preset) are this preset's: each committed
     /// `seed-N/config.toml` is the preset's resolved config with seed N (seeds 1–5 at least),
     /// so a change to the preset that leaves its table behind fails here.
     #[test]
     fn the_laptop_heavenhell_table_is_of_the_preset() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../docs/results/laptop-heavenhell");
+            .join("../../docs/results/laptop/runs/laptop/heavenhell/dtqn");
         let mut seeds = Vec::new();
         for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
             let path = entry.unwrap().path();

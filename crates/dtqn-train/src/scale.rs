@@ -37,6 +37,10 @@ pub struct LaptopDomain {
     /// DTQN's transformer layers (every DTQN variant's; the baselines have no such setting and
     /// keep the default 1 in their configs).
     pub dtqn_layers: usize,
+    /// A preset whose settings replace the common laptop settings on this domain (for every
+    /// series; only the network differs), where those do not learn it. The fields above then
+    /// restate the preset's values, which a test keeps equal.
+    pub preset: Option<&'static str>,
 }
 
 const fn row(
@@ -48,14 +52,31 @@ const fn row(
     lr: f64,
     dtqn_layers: usize,
 ) -> LaptopDomain {
-    LaptopDomain { domain, steps, context_len, time_limit, target_update_period, lr, dtqn_layers }
+    let preset = None;
+    LaptopDomain {
+        domain,
+        steps,
+        context_len,
+        time_limit,
+        target_update_period,
+        lr,
+        dtqn_layers,
+        preset,
+    }
 }
 
 /// The laptop scale, domain by domain. Why each value, and what each gives across seeds:
 /// docs/results/laptop/README.md.
 pub const LAPTOP: [LaptopDomain; 8] = [
     row("hallway", 150_000, 20, None, 1_000, 3e-4, 1),
-    row("heavenhell", 100_000, 20, Some(50), 1_000, 3e-4, 1),
+    // The laptop-heavenhell preset (d 16, one head, batch 64, k 50, 100,000 prefill steps, a
+    // uniformly random behaviour with action repeat 0.5, tail windows, γ 0.95): with the common
+    // settings (d 32, ε-greedy, 100,000 steps) DTQN ended at 0.09 on seeds 1-3
+    // (docs/results/laptop-heavenhell/README.md).
+    LaptopDomain {
+        preset: Some("laptop-heavenhell"),
+        ..row("heavenhell", 150_000, 50, Some(200), 2_000, 3e-4, 2)
+    },
     // Two layers (the paper's depth): with one, seeds 1-4 ended at 0.39-0.94 (1 of 4 high) once
     // the update's rounding changed; with two, seeds 1-5 end at 0.98-1.00
     // (docs/results/laptop/README.md, "Gridverse 5x5: two layers").
@@ -127,13 +148,23 @@ pub fn laptop_domain(domain: &str) -> anyhow::Result<&'static LaptopDomain> {
     })
 }
 
-/// The laptop settings: d_model 32, one layer (DTQN's depth is set per domain after the series:
+/// The laptop settings (a domain with a [`LaptopDomain::preset`] takes that preset's instead):
+/// d_model 32, one layer (DTQN's depth is set per domain after the series:
 /// [`Scale::config`]), 4 heads, 5,000 random prefill steps stored as training stores them, a
 /// 100,000-step buffer, the paper's γ, ε linear 1 → 0.1 over the first 30 % of the steps, 40
 /// evaluations of 10 episodes (capped at 200 steps where the domain has no limit), and the
 /// domain's row of [`LAPTOP`].
 fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
     let d = laptop_domain(&c.env.name)?;
+    if let Some(name) = d.preset {
+        // The preset whole but the seed, and one layer (DTQN's depth is set after the series,
+        // as on every domain).
+        let seed = c.seed;
+        *c = crate::presets::preset(name)?;
+        c.seed = seed;
+        c.network.n_layers = 1;
+        return Ok(());
+    }
     c.steps = d.steps;
     if d.time_limit.is_some() {
         c.env.time_limit = d.time_limit;
@@ -180,5 +211,29 @@ mod tests {
             }
         }
         assert_eq!(laptop_domain("gv-memory-5x5").unwrap().dtqn_layers, 2);
+    }
+
+    /// A domain that takes a preset runs DTQN exactly as the preset does (so the preset's runs
+    /// are that panel's DTQN runs), and its row restates the preset's values.
+    #[test]
+    fn a_preset_domain_runs_dtqn_as_its_preset_and_its_row_says_the_presets_values() {
+        let mut with_preset = 0;
+        for d in LAPTOP.iter().filter(|d| d.preset.is_some()) {
+            with_preset += 1;
+            let p = crate::presets::preset(d.preset.unwrap()).unwrap();
+            for seed in [1, 4] {
+                let got = Scale::Laptop.config(d.domain, SeriesKind::Model(ModelKind::Dtqn), seed);
+                let want = RunConfig { seed, ..p.clone() }.resolve().unwrap().into_config();
+                assert_eq!(got.unwrap(), want, "{}", d.domain);
+            }
+            let t = &p.train;
+            assert_eq!(
+                (d.steps, d.context_len, d.time_limit),
+                (p.steps, t.context_len, p.env.time_limit)
+            );
+            assert_eq!((d.target_update_period, d.lr), (t.target_update_period, t.lr));
+            assert_eq!(d.dtqn_layers, p.network.n_layers, "{}", d.domain);
+        }
+        assert_eq!(with_preset, 1, "HeavenHell takes laptop-heavenhell");
     }
 }
