@@ -107,7 +107,7 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "laptop-heavenhell",
-        description: "DTQN on HeavenHell, solves 4 of seeds 1-5 and 4 of 1-7 (two layers, action repeat 0.5, 150k steps: 40-65 min on a 2-core CPU; docs/results/laptop-heavenhell)",
+        description: "DTQN on HeavenHell, solves 4 of seeds 1-5 and 4 of 1-7 (two layers, action repeat 0.5, 150k steps: under 30 min a run, one per core, on a 2-core AVX2 CPU; docs/results/laptop-heavenhell)",
         build: laptop_heavenhell,
     },
     Preset {
