@@ -53,14 +53,14 @@ pub(crate) fn forward(
     let (l, dh, lp) = (h.l, h.dh, padded(h.l));
     // Pᵀ = K·Qᵀ: key rows j, query columns i ≥ the block's first key.
     for (j0, j1) in blocks(l) {
-        let (k, qt) = (h.k.from_row(j0), h.q.from_row(j0).t());
+        let (k, qt) = (h.k.rows_from(j0), h.q.rows_from(j0).t());
         matmul(pt, j0 * lp + j0, lp, false, (j1 - j0, l - j0, dh), k, qt, 1.0);
     }
     attn16::softmax(&mut pt[..l * lp], l, scale);
     // ctx = P·V: query rows i, keys up to the block's last query.
     let p = MatRef::rows(pt, lp).t();
     for (i0, i1) in blocks(l) {
-        matmul(ctx, at + i0 * ld, ld, false, (i1 - i0, dh, i1), p.from_row(i0), h.v, 1.0);
+        matmul(ctx, at + i0 * ld, ld, false, (i1 - i0, dh, i1), p.rows_from(i0), h.v, 1.0);
     }
 }
 
@@ -81,18 +81,18 @@ pub(crate) fn backward(
     // With Pᵀ stored: dV = Pᵀ·dC, dPᵀ = V·dCᵀ, dSᵀ = softmax'(dPᵀ), dQ = (dSᵀ)ᵀ·K·s,
     // dK = dSᵀ·Q·s.
     for (j0, j1) in blocks(l) {
-        let (pb, dcb) = (ptm.from_row(j0).from_col(j0), dc.from_row(j0));
+        let (pb, dcb) = (ptm.rows_from(j0).cols_from(j0), dc.rows_from(j0));
         matmul(dqkv, at + 2 * kv + j0 * ld, ld, false, (j1 - j0, dh, l - j0), pb, dcb, 1.0);
-        let (vb, dct) = (h.v.from_row(j0), dc.from_row(j0).t());
+        let (vb, dct) = (h.v.rows_from(j0), dc.rows_from(j0).t());
         matmul(ds, j0 * lp + j0, lp, false, (j1 - j0, l - j0, dh), vb, dct, 1.0);
     }
     attn16::softmax_backward(&mut ds[..l * lp], &pt[..l * lp], l);
     let dst = MatRef::rows(ds, lp);
     for (i0, i1) in blocks(l) {
-        matmul(dqkv, at + i0 * ld, ld, false, (i1 - i0, dh, i1), dst.t().from_row(i0), h.k, scale);
+        matmul(dqkv, at + i0 * ld, ld, false, (i1 - i0, dh, i1), dst.t().rows_from(i0), h.k, scale);
     }
     for (j0, j1) in blocks(l) {
-        let (sb, qb) = (dst.from_row(j0).from_col(j0), h.q.from_row(j0));
+        let (sb, qb) = (dst.rows_from(j0).cols_from(j0), h.q.rows_from(j0));
         matmul(dqkv, at + kv + j0 * ld, ld, false, (j1 - j0, dh, l - j0), sb, qb, scale);
     }
 }

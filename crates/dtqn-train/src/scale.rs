@@ -12,8 +12,9 @@ use dtqn_model::DtqnConfig;
 pub enum Scale {
     /// Minutes: 1,500 steps, a tiny network, 2 seeds — proves the pipeline.
     Smoke,
-    /// About 5 minutes a run on one core of a laptop: a small network and per-domain lengths at
-    /// which DTQN learns the tasks it can learn at that budget (docs/results/laptop/), 3 seeds.
+    /// Minutes a run on one core of a laptop (5 to 28 here): a small network and per-domain
+    /// lengths at which DTQN learns the tasks it can learn at that budget
+    /// (docs/results/laptop/), 3 seeds.
     Laptop,
     /// The paper: its hyperparameters, 2M steps, 5 seeds.
     Paper,

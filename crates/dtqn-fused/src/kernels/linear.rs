@@ -24,12 +24,12 @@ impl<'a> MatRef<'a> {
     }
 
     /// The rows from `r` on.
-    pub fn from_row(self, r: usize) -> Self {
+    pub fn rows_from(self, r: usize) -> Self {
         self.at(r * self.rs)
     }
 
     /// The columns from `c` on.
-    pub fn from_col(self, c: usize) -> Self {
+    pub fn cols_from(self, c: usize) -> Self {
         self.at(c * self.cs)
     }
 
