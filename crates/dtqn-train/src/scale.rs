@@ -164,6 +164,10 @@ fn laptop(c: &mut RunConfig) -> anyhow::Result<()> {
         *c = crate::presets::preset(name)?;
         c.seed = seed;
         c.network.n_layers = 1;
+        // Unset, the evaluation cap (used only without a time limit) resolves from k, which
+        // DQN's one-step window would make differ between the series: pin it at DTQN's.
+        let cap = 100 * c.train.context_len as u64;
+        c.eval.max_steps_without_limit.get_or_insert(cap);
         return Ok(());
     }
     c.steps = d.steps;
