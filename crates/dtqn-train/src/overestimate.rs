@@ -2,7 +2,7 @@
 //! an overestimation no true Q-value can have. It is a fact about the Q-values, not a verdict on
 //! the run: of the committed laptop runs, Gridverse 5x5's learners pass Gridverse's 4.95 (up to
 //! 6.46) while Car Flag's learners at 500,000 steps stay within 1.02 and its one seed that fell
-//! back reached 1.94 (docs/results/laptop/README.md, "Q-values above the largest return").
+//! back reached 1.94 (docs/results/laptop/investigations.md, "Q-values above the largest return").
 //! The trainer notes the first logged batch that passes the bound; `dtqn train` sums a run's
 //! `losses.csv` up at its end.
 
@@ -63,7 +63,7 @@ impl Overestimates {
         format!(
             "note: q_max passed the largest return {domain} can give ({}) in {} of {} logged \
              batches (losses.csv), first at step {}, up to {:.2}: the Q-values overestimate \
-             (docs/results/laptop/README.md, \"Q-values above the largest return\")",
+             (docs/results/laptop/investigations.md, \"Q-values above the largest return\")",
             self.bound, self.above, self.rows, self.first_step, self.largest
         )
     }

@@ -99,6 +99,30 @@ struct Side {
     window: usize,
 }
 
+/// A panel's title: the domain's, with the options of this project that the paper did not use
+/// and some of `configs` do (tail windows, action repeat) in brackets, so that a figure shows
+/// where its settings go beyond the paper's. `reproduce`'s figures and `dtqn plot` both title
+/// their panels here.
+pub(crate) fn panel_title<'a>(
+    domain: &str,
+    configs: impl IntoIterator<Item = &'a RunConfig>,
+) -> String {
+    let (mut tail_windows, mut repeat) = (false, 0.0f64);
+    for c in configs {
+        tail_windows |= c.train.tail_windows;
+        repeat = repeat.max(c.exploration.repeat);
+    }
+    let mut notes = Vec::new();
+    if tail_windows {
+        notes.push("tail windows".to_string());
+    }
+    if repeat > 0.0 {
+        notes.push(format!("action repeat {repeat}"));
+    }
+    let title = dtqn_envs::registry::title(domain);
+    if notes.is_empty() { title } else { format!("{title} ({})", notes.join(", ")) }
+}
+
 /// Draws `dirs` (grouped by domain into panels and by network into series) and `references`
 /// (reference `results.csv` files, one series beside the runs of their single domain) as
 /// `STEM.{png,svg,csv}`, and writes `STEM.md`, a table of each series' milestones per seed.
@@ -125,6 +149,14 @@ pub fn plot_runs(
         runs.push((label_of(&cfg), cfg, log));
     }
     distinguish_settings(&mut runs);
+    let mut titles: BTreeMap<String, String> = BTreeMap::new();
+    for (_, cfg, _) in &runs {
+        let domain = &cfg.env.name;
+        if !titles.contains_key(domain) {
+            let of = runs.iter().map(|r| &r.1).filter(|c| &c.env.name == domain);
+            titles.insert(domain.clone(), panel_title(domain, of));
+        }
+    }
     let mut groups: BTreeMap<String, BTreeMap<String, Side>> = BTreeMap::new();
     for (mut label, cfg, log) in runs {
         if per_seed {
@@ -197,7 +229,10 @@ pub fn plot_runs(
                 milestone_rows(&mut table, &domain, side);
             }
             Panel {
-                title: dtqn_envs::registry::title(&domain),
+                title: titles
+                    .get(&domain)
+                    .cloned()
+                    .unwrap_or_else(|| dtqn_envs::registry::title(&domain)),
                 series: series
                     .into_values()
                     .enumerate()
@@ -260,6 +295,41 @@ fn milestone_rows(table: &mut String, domain: &str, side: &Side) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::reproduce::catalogue::DTQN;
+    use crate::scale::Scale;
+
+    #[test]
+    fn a_panel_title_names_the_options_the_paper_did_not_use() {
+        let config = |domain| Scale::Laptop.config(domain, DTQN, 1).unwrap();
+        let (heavenhell, hallway) = (config("heavenhell"), config("hallway"));
+        assert_eq!(
+            panel_title("heavenhell", [&hallway, &heavenhell]),
+            "Heaven hell (tail windows, action repeat 0.5)"
+        );
+        assert_eq!(panel_title("hallway", [&hallway]), "Hallway");
+        // `dtqn plot` titles its panels so too: the aggregated CSV's `panel` column.
+        let dir = tempfile::tempdir().unwrap();
+        let mut dirs = Vec::new();
+        for (name, cfg) in [("hh", &heavenhell), ("hw", &hallway)] {
+            let run = dir.path().join(name);
+            std::fs::create_dir_all(&run).unwrap();
+            std::fs::write(run.join(crate::trainer::files::CONFIG), cfg.to_toml()).unwrap();
+            std::fs::write(
+                run.join(crate::trainer::files::RESULTS),
+                "step,success_rate,return,episode_length,hours,mean_success_rate,mean_return,\
+                 mean_episode_length\n0,0.0,0.0,200.0,0.01,0.0,0.0,200.0\n",
+            )
+            .unwrap();
+            dirs.push(run);
+        }
+        let stem = dir.path().join("curves");
+        plot_runs(&dirs, &[], &stem, false, false).unwrap();
+        let rows: Vec<dtqn_analysis::table::AggRow> =
+            dtqn_analysis::read_csv(&dir.path().join("curves.csv")).unwrap();
+        let mut panels: Vec<&str> = rows.iter().map(|r| r.panel.as_str()).collect();
+        panels.dedup();
+        assert_eq!(panels, ["Hallway", "Heaven hell (tail windows, action repeat 0.5)"]);
+    }
 
     #[test]
     fn runs_of_one_label_with_other_settings_are_told_apart() {

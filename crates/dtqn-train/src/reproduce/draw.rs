@@ -3,6 +3,7 @@
 use super::catalogue::{DTQN, FigureKind, FigureSpec, LEARNED_POSITIONS, SeriesKind};
 use super::runner::PlannedRun;
 use crate::config::RunConfig;
+use crate::runplot::panel_title;
 use crate::scale::Scale;
 use anyhow::{Context, bail};
 use dtqn_analysis::plot::{self, LineFigure, Panel, Series, XAxis};
@@ -48,29 +49,10 @@ pub fn curve_panels(
             let color = if spec.id == "fig7" && s == DTQN { LEARNED_POSITIONS } else { s.color() };
             series.push(Series { label, color, points: aggregate(&logs, metric) });
         }
-        let of: Vec<&PlannedRun> = runs.iter().filter(|r| r.domain == domain).collect();
-        let panel_title = match options_the_paper_did_not_use(&of) {
-            notes if notes.is_empty() => title(domain).to_string(),
-            notes => format!("{} ({})", title(domain), notes.join(", ")),
-        };
-        panels.push(Panel { title: panel_title, series, x: XAxis::Steps });
+        let configs = runs.iter().filter(|r| r.domain == domain).map(|r| &r.config);
+        panels.push(Panel { title: panel_title(domain, configs), series, x: XAxis::Steps });
     }
     Ok(panels)
-}
-
-/// The options of this project that the paper did not use and some of `runs` do, as a
-/// panel's title says them (tail windows, action repeat), so that a figure shows where its
-/// settings go beyond the paper's.
-fn options_the_paper_did_not_use(runs: &[&PlannedRun]) -> Vec<String> {
-    let mut notes = Vec::new();
-    if runs.iter().any(|r| r.config.train.tail_windows) {
-        notes.push("tail windows".to_string());
-    }
-    let repeat = runs.iter().map(|r| r.config.exploration.repeat).fold(0.0, f64::max);
-    if repeat > 0.0 {
-        notes.push(format!("action repeat {repeat}"));
-    }
-    notes
 }
 
 /// Draws `spec` from its runs into `out/ID/`.
@@ -323,24 +305,4 @@ fn machine_description() -> String {
         .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     format!("{cpu}, {cores} cores, CPU backend burn-flex")
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_panel_title_names_the_options_the_paper_did_not_use() {
-        let run = |domain| PlannedRun {
-            domain,
-            series: DTQN,
-            seed: 1,
-            config: Scale::Laptop.config(domain, DTQN, 1).unwrap(),
-            dir: PathBuf::new(),
-        };
-        let (heavenhell, hallway) = (run("heavenhell"), run("hallway"));
-        let notes = options_the_paper_did_not_use(&[&hallway, &heavenhell]);
-        assert_eq!(notes, ["tail windows", "action repeat 0.5"]);
-        assert!(options_the_paper_did_not_use(&[&hallway]).is_empty());
-    }
 }
