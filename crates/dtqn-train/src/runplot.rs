@@ -229,10 +229,8 @@ pub fn plot_runs(
                 milestone_rows(&mut table, &domain, side);
             }
             Panel {
-                title: titles
-                    .get(&domain)
-                    .cloned()
-                    .unwrap_or_else(|| dtqn_envs::registry::title(&domain)),
+                // Every domain of `groups` came from `runs`, so it has a title.
+                title: titles[&domain].clone(),
                 series: series
                     .into_values()
                     .enumerate()
