@@ -229,8 +229,12 @@ pub fn plot_runs(
                 milestone_rows(&mut table, &domain, side);
             }
             Panel {
-                // Every domain of `groups` came from `runs`, so it has a title.
-                title: titles[&domain].clone(),
+                // A domain of `runs` has its title (with the options it used); reference
+                // files plotted without runs sit under the bare "reference" panel.
+                title: titles
+                    .get(&domain)
+                    .cloned()
+                    .unwrap_or_else(|| dtqn_envs::registry::title(&domain)),
                 series: series
                     .into_values()
                     .enumerate()
