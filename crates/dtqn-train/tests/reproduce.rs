@@ -242,6 +242,35 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
     assert!(ok, "{err}");
     assert_eq!(std::fs::read_to_string(export.join("fig9/fig9.csv")).unwrap(), before);
 
+    // A figure drawn a piece at a time goes to a file named by the selection and leaves the
+    // whole figure as it was.
+    let whole = std::fs::read_to_string(dir.path().join("fig9/fig9.csv")).unwrap();
+    let (ok, stdout, err) = dtqn(&[
+        "reproduce",
+        "fig9",
+        "--plot-only",
+        "--series",
+        "DTQN",
+        "--series",
+        "dqn",
+        "--seeds",
+        "1",
+        "--out",
+        out,
+    ]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("fig9/fig9.dqn+dtqn.1-seeds.png"), "{stdout}");
+    assert_eq!(std::fs::read_to_string(dir.path().join("fig9/fig9.csv")).unwrap(), whole);
+    let rows: Vec<dtqn_analysis::table::AggRow> =
+        dtqn_analysis::read_csv(&dir.path().join("fig9/fig9.dqn+dtqn.1-seeds.csv")).unwrap();
+    let series: std::collections::BTreeSet<&str> = rows.iter().map(|r| r.series.as_str()).collect();
+    assert_eq!(series, ["DQN", "DTQN"].into_iter().collect());
+    assert!(rows.iter().all(|r| r.seeds == 1), "seed 1 only");
+    let (ok, _, err) = dtqn(&["reproduce", "fig9", "--plot-only", "--raw", "--out", out]);
+    assert!(ok, "{err}");
+    assert!(dir.path().join("fig9/fig9.raw.png").exists());
+    assert_eq!(std::fs::read_to_string(dir.path().join("fig9/fig9.csv")).unwrap(), whole);
+
     // `dtqn plot` on the same directories.
     let dirs: Vec<String> = ["dtqn", "drqn"]
         .iter()
@@ -368,7 +397,10 @@ fn a_table1_cell_not_run_says_so_and_a_cell_run_in_part_is_an_error() {
     let domains = ["memory-cards", "hallway"];
     let (ok, _, err) = smoke_last_only_table1(out, &domains);
     assert!(ok, "{err}");
-    let md = std::fs::read_to_string(dir.path().join("table1/table1.md")).unwrap();
+    let md = std::fs::read_to_string(
+        dir.path().join("table1/table1.hallway+memory-cards.dtqn+dtqn-last-only.md"),
+    )
+    .unwrap();
     assert!(md.contains("| DTQN (ours) | 75.0 ± 25.0 | 70.0 ± 10.0 | 72.50 |"), "{md}");
     // Hallway's last-only cell has no runs: it says so, and the row has no average.
     assert!(md.contains("|  | None | 10.0 ± 10.0 | not run | — |"), "{md}");
@@ -389,7 +421,10 @@ fn a_table1_of_the_variants_run_so_far_has_their_rows_only() {
     }
     let (ok, _, err) = smoke_last_only_table1(out, &["memory-cards"]);
     assert!(ok, "{err}");
-    let md = std::fs::read_to_string(dir.path().join("table1/table1.md")).unwrap();
+    let md = std::fs::read_to_string(
+        dir.path().join("table1/table1.memory-cards.dtqn+dtqn-last-only.md"),
+    )
+    .unwrap();
     assert!(
         md.contains("| Intermediate Q-value prediction | DTQN (ours) | 75.0 ± 25.0 | 75.00 |"),
         "{md}"

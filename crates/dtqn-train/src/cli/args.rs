@@ -294,7 +294,9 @@ pub(super) struct ReproduceArgs {
     #[arg(long)]
     pub(super) limit: Option<usize>,
     /// Only this domain's panel (repeatable; registry names or aliases): to run or redraw a
-    /// figure a panel at a time. The figure drawn then has only those panels.
+    /// figure a panel at a time. What is drawn then has only those panels, under a name of its
+    /// own (`OUT/fig6/fig6.heavenhell.png`; `--series`, a non-default `--seeds` and `--raw`
+    /// add to the name), so the whole figure is never replaced by a part of it.
     #[arg(long = "domain", value_name = "DOMAIN")]
     pub(super) domains: Vec<String>,
     /// Only this series (repeatable): a network (`dtqn`, `drqn`, `attn`, `dqn`, …) or a DTQN

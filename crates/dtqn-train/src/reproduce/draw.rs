@@ -55,17 +55,18 @@ pub fn curve_panels(
     Ok(panels)
 }
 
-/// Draws `spec` from its runs into `out/ID/`.
+/// Draws `spec` from its runs into `out/ID/NAME.*` (`name` is the id for a whole figure).
 pub fn draw(
     spec: &FigureSpec,
     scale: Scale,
     runs: &[PlannedRun],
     metric: Metric,
     out: &Path,
+    name: &str,
 ) -> anyhow::Result<Vec<PathBuf>> {
     let dir = out.join(spec.id);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let stem = dir.join(spec.id);
+    let stem = dir.join(name);
     let mut written = Vec::new();
     match &spec.kind {
         FigureKind::Curves(axes) => {

@@ -68,7 +68,9 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
     } else {
         vec![figure(id)?]
     };
-    let specs = only_series(only_domains(specs, &o.domains)?, &o.series)?;
+    let domains = canonical_domains(&o.domains)?;
+    let series: Vec<String> = o.series.iter().map(|k| k.to_ascii_lowercase()).collect();
+    let specs = only_series(only_domains(specs, &domains)?, &series)?;
     let seeds = o.seeds.unwrap_or(o.scale.default_seeds());
     if seeds == 0 {
         bail!("--seeds must be at least 1");
@@ -96,7 +98,8 @@ pub fn reproduce(id: &str, o: &ReproduceOptions) -> anyhow::Result<()> {
             execute(runs, o.jobs, o.quiet)?;
         }
         let metric = if o.raw { Metric::Success } else { Metric::MeanSuccess };
-        let files = draw(spec, o.scale, runs, metric, &o.out)?;
+        let name = figure_name(spec, &domains, &series, o);
+        let files = draw(spec, o.scale, runs, metric, &o.out, &name)?;
         for f in &files {
             println!("wrote {}", f.display());
         }
@@ -147,19 +150,61 @@ fn export(
     Ok(copied)
 }
 
-/// `specs` with their panels restricted to `domains` (registry names or aliases).
-fn only_domains(specs: Vec<FigureSpec>, domains: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
-    let wanted: Vec<String> = domains
+/// The registry names of `--domain`'s values (names or aliases).
+fn canonical_domains(domains: &[String]) -> anyhow::Result<Vec<String>> {
+    domains
         .iter()
         .map(|d| dtqn_envs::registry::canonical_name(d).map_err(anyhow::Error::from))
-        .collect::<anyhow::Result<_>>()?;
-    keep_only(specs, &wanted, "--domain", "a panel", |s| &mut s.domains, |d, w| *d == w)
+        .collect()
 }
 
-/// `specs` with their series restricted to those whose key is in `keys`.
-fn only_series(specs: Vec<FigureSpec>, keys: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
-    let wanted: Vec<String> = keys.iter().map(|k| k.to_ascii_lowercase()).collect();
-    keep_only(specs, &wanted, "--series", "a series", |s| &mut s.series, |x, w| x.key() == w)
+/// The file name (before its extensions) `spec` is drawn under in `OUT/ID/`: the id, and, where
+/// the command narrowed or changed what the figure holds, that too — the panels kept, the
+/// series kept, a seed count other than the scale's, raw evaluations — each sorted and joined
+/// by `+`, e.g. `fig6.heavenhell.5-seeds` or `table1.dtqn+dtqn-last-only`. So a figure drawn a
+/// piece at a time never replaces the whole one, and a file's name says what it holds.
+fn figure_name(
+    spec: &FigureSpec,
+    domains: &[String],
+    series: &[String],
+    o: &ReproduceOptions,
+) -> String {
+    let joined = |names: &[String]| {
+        let mut names = names.to_vec();
+        names.sort();
+        names.dedup();
+        names.join("+")
+    };
+    let mut parts = vec![spec.id.to_string()];
+    if !domains.is_empty() && !spec.domains.is_empty() {
+        parts.push(joined(domains));
+    }
+    if !series.is_empty() && !spec.series.is_empty() {
+        parts.push(joined(series));
+    }
+    // The kinds drawn from every seed (the attention and position figures use seed 1).
+    let over_seeds = matches!(
+        spec.kind,
+        FigureKind::Curves(_) | FigureKind::Ablations | FigureKind::ModelComparison
+    );
+    match o.seeds {
+        Some(n) if n != o.scale.default_seeds() && over_seeds => parts.push(format!("{n}-seeds")),
+        _ => {}
+    }
+    if o.raw && matches!(spec.kind, FigureKind::Curves(_)) {
+        parts.push("raw".into());
+    }
+    parts.join(".")
+}
+
+/// `specs` with their panels restricted to `wanted` (registry names).
+fn only_domains(specs: Vec<FigureSpec>, wanted: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
+    keep_only(specs, wanted, "--domain", "a panel", |s| &mut s.domains, |d, w| *d == w)
+}
+
+/// `specs` with their series restricted to those whose key is in `wanted` (lower case).
+fn only_series(specs: Vec<FigureSpec>, wanted: &[String]) -> anyhow::Result<Vec<FigureSpec>> {
+    keep_only(specs, wanted, "--series", "a series", |s| &mut s.series, |x, w| x.key() == w)
 }
 
 /// Keeps, in each spec's list that `items` selects, the entries `matches` one of `wanted` (all
