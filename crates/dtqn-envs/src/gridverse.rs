@@ -432,4 +432,30 @@ mod tests {
             assert!(g.walkable(env.agent().y, env.agent().x));
         }
     }
+
+    /// As gym-gridverse's `memory_rooms`: the agent, the beacon and the exits are drawn from
+    /// every floor cell, the doorways in the inner walls (row 3 or column 3) included, so an
+    /// exit can close the way to the beacon's room.
+    #[test]
+    fn four_rooms_draws_objects_on_doorways_too() {
+        let mut env = Gridverse::four_rooms();
+        let (mut exits, mut beacons, mut agents) = (0, 0, 0);
+        for seed in 0..500 {
+            env.reset(Some(seed));
+            let g = env.grid();
+            let on_door = |y: i32, x: i32| y == 3 || x == 3;
+            for y in 0..7 {
+                for x in 0..7 {
+                    let t = g.get(y, x).0;
+                    exits += usize::from(on_door(y, x) && t == cell::EXIT);
+                    beacons += usize::from(on_door(y, x) && t == cell::BEACON);
+                }
+            }
+            agents += usize::from(on_door(env.agent().y, env.agent().x));
+        }
+        // 4 doorways among 20 floor cells: each object lands on one about a fifth of the time.
+        assert!((150..250).contains(&exits), "exits on doorways: {exits} of 1000");
+        assert!((60..140).contains(&beacons), "beacons on doorways: {beacons} of 500");
+        assert!((60..140).contains(&agents), "agents on doorways: {agents} of 500");
+    }
 }
