@@ -12,9 +12,11 @@
 //!   an exit can stand in the only doorway to the beacon's room);
 //! - **random**: for a uniformly random policy under the task's laptop time limit, how many of
 //!   the episodes that end on an exit saw the beacon within the last 20 and the last 50 steps
-//!   (the transitions a replay buffer filled early in training teaches the memory from).
+//!   (the transitions a replay buffer filled early in training teaches the memory from). With
+//!   `REPEAT` above 0 the random policy repeats its previous action with that probability, as
+//!   the trainer's `exploration.repeat` does (a uniform draw otherwise).
 //!
-//! Run: `cargo run --release -p dtqn-envs --example beacon_gap [-- EPISODES]`.
+//! Run: `cargo run --release -p dtqn-envs --example beacon_gap [-- EPISODES [REPEAT]]`.
 
 use dtqn_envs::Environment;
 use dtqn_envs::gridverse::{Gridverse, Pose, cell};
@@ -82,12 +84,19 @@ fn random_episode(
     env: &mut Gridverse,
     seed: u64,
     limit: usize,
+    repeat: f64,
     rng: &mut ChaCha8Rng,
 ) -> Option<Option<usize>> {
     let obs = env.reset(Some(seed));
     let mut last_seen = sees_beacon(&obs).then_some(0usize);
+    let mut previous = None;
     for t in 1..=limit {
-        let step = env.step(rng.random_range(0..env.spec().n_actions)).expect("a legal action");
+        let action = match previous {
+            Some(a) if repeat > 0.0 && rng.random::<f64>() < repeat => a,
+            _ => rng.random_range(0..env.spec().n_actions),
+        };
+        previous = Some(action);
+        let step = env.step(action).expect("a legal action");
         if step.terminated {
             return Some(last_seen.map(|s| t - s));
         }
@@ -107,6 +116,9 @@ fn quantile(sorted: &[usize], q: f64) -> usize {
 
 fn main() {
     let episodes: u64 = std::env::args().nth(1).map_or(2000, |s| s.parse().expect("EPISODES"));
+    let repeat: f64 = std::env::args().nth(2).map_or(0.0, |s| s.parse().expect("REPEAT"));
+    assert!((0.0..1.0).contains(&repeat), "REPEAT is a probability below 1, not {repeat}");
+    println!("random policy: repeat its previous action with probability {repeat}\n");
     let tasks: [Task; 4] = [
         ("gv-memory-5x5", || Gridverse::memory(5).expect("5x5"), 100),
         ("gv-memory-7x7", || Gridverse::memory(7).expect("7x7"), 100),
@@ -133,7 +145,7 @@ fn main() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let (mut ended, mut w20, mut w50, mut never) = (0usize, 0usize, 0usize, 0usize);
         for seed in 0..episodes {
-            match random_episode(&mut env, 10_000 + seed, limit, &mut rng) {
+            match random_episode(&mut env, 10_000 + seed, limit, repeat, &mut rng) {
                 Some(Some(gap)) => {
                     ended += 1;
                     w20 += usize::from(gap <= 20);
