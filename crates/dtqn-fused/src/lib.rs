@@ -53,6 +53,18 @@ pub struct FusedGradients {
     pub stats: UpdateStats,
 }
 
+/// The instruction set the fused kernels use on this CPU, picked once at run time: `"AVX-512"`,
+/// `"AVX2 + FMA"` or `"portable"`. The three round differently, so a run on the fused route
+/// repeats to the bit only on a CPU that picks the same one; `dtqn train` says it at the start
+/// and writes it into the run's `finished.json`.
+pub fn kernel_isa() -> &'static str {
+    match kernels::simd_level() {
+        2 => "AVX-512",
+        1 => "AVX2 + FMA",
+        _ => "portable",
+    }
+}
+
 /// Whether `device` is burn-flex (with or without autodiff), the only device the fused passes
 /// run on.
 pub fn runs_on(device: &Device) -> bool {

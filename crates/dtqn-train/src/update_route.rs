@@ -55,12 +55,20 @@ impl UpdateRoute {
         }
     }
 
+    /// The route in words, with the fused kernels' instruction set (what a run's bits depend
+    /// on besides its config): the `update_path` of a run's `finished.json`.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Fused => {
+                format!("fused CPU passes (dtqn-fused, {} kernels)", dtqn_fused::kernel_isa())
+            }
+            Self::Autodiff { why } => format!("burn autodiff ({why})"),
+        }
+    }
+
     /// One line for the start of a run.
     pub fn describe(&self) -> String {
-        match self {
-            Self::Fused => "update path: fused CPU passes (dtqn-fused)".to_string(),
-            Self::Autodiff { why } => format!("update path: burn autodiff ({why})"),
-        }
+        format!("update path: {}", self.name())
     }
 
     /// The clipped gradients of the TD loss of `batch` for `policy` against `target`, with the
@@ -219,6 +227,8 @@ mod tests {
         let dtqn = small_dtqn();
         let net = dtqn.init(&spec, 1, &flex);
         assert_eq!(UpdateRoute::choose(&net, &flex, true), UpdateRoute::Fused);
+        let fused = UpdateRoute::Fused.describe();
+        assert!(fused.ends_with(&format!("{} kernels)", dtqn_fused::kernel_isa())), "{fused}");
         let off = UpdateRoute::choose(&net, &flex, false);
         assert!(off.describe().contains("train.fused_cpu_update = false"), "{off:?}");
         let gated = DtqnConfig { gate: GateKind::Gru, ..dtqn.clone() }.init(&spec, 1, &flex);

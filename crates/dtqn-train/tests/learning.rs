@@ -23,7 +23,12 @@ fn dtqn_solves_the_cue_corridor() {
     .unwrap();
     let last = s.evaluations.last().unwrap();
     assert!(last.success_rate >= 0.9, "final success {} ({:?})", last.success_rate, s.evaluations);
-    assert!(dir.path().join("finished.json").exists());
+    // The summary names the route and the kernels the run's bits depend on.
+    let finished = std::fs::read_to_string(dir.path().join("finished.json")).unwrap();
+    let finished: serde_json::Value = serde_json::from_str(&finished).unwrap();
+    let path = finished["update_path"].as_str().expect("finished.json names its update path");
+    let isa = dtqn_fused::kernel_isa();
+    assert!(path == format!("fused CPU passes (dtqn-fused, {isa} kernels)"), "{path}");
 }
 
 #[test]

@@ -753,6 +753,8 @@ fn train_in<C: QNetworkConfig<Network: FusedUpdate>>(
         "hours": lp.hours(),
         "final_mean_success_rate": evaluations.last().map(|r| r.mean_success_rate),
         "final_mean_return": evaluations.last().map(|r| r.mean_return),
+        // Of this start: a resumed run names the route it finished on.
+        "update_path": lp.route.name(),
     });
     crate::write_atomically(&finished, serde_json::to_string_pretty(&summary)?.as_bytes())?;
     options.progress.note(&format!("done: results in {}", out.join(files::RESULTS).display()));
