@@ -104,11 +104,25 @@ fn panel_width(fig: &LineFigure) -> u32 {
         .panels
         .iter()
         .flat_map(|p| &p.series)
-        .filter_map(|s| font.box_size(&s.label).ok())
+        .filter_map(|s| font.box_size(&legend_label(s)).ok())
         .map(|(w, _)| w)
         .max()
         .unwrap_or(0);
     PANEL_W.max(longest + LEGEND_ROOM)
+}
+
+/// A series' legend entry: its label and how many seeds its curve is the mean of ("DTQN (5
+/// seeds)"), so that a figure says what it averages; a label that already names its seed (one
+/// curve per run, `dtqn plot --per-seed`) is left as it is.
+pub fn legend_label(s: &Series) -> String {
+    let n = s.points.iter().map(|p| p.n).max().unwrap_or(0);
+    if s.label.contains("(seed ") {
+        return s.label.clone();
+    }
+    match n {
+        1 => format!("{} (1 seed)", s.label),
+        n => format!("{} ({n} seeds)", s.label),
+    }
 }
 
 fn grid(n: usize) -> (usize, usize) {
@@ -185,7 +199,7 @@ fn draw_lines<DB: DrawingBackend>(
                     s.points.iter().map(|p| (x_of(p, xa), p.mean)),
                     color.stroke_width(2),
                 ))?
-                .label(&s.label)
+                .label(legend_label(s))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
                 });
@@ -405,6 +419,16 @@ mod tests {
             y_label: "success".into(),
             y_range: (0.0, 1.0),
         }
+    }
+
+    #[test]
+    fn the_legend_says_how_many_seeds_a_curve_averages() {
+        let fig = figure(&["DTQN", "DTQN (seed 3)"]);
+        let labels: Vec<String> = fig.panels[0].series.iter().map(legend_label).collect();
+        assert_eq!(labels, ["DTQN (2 seeds)", "DTQN (seed 3)"]);
+        let mut one = fig.panels[0].series[0].clone();
+        one.points.iter_mut().for_each(|p| p.n = 1);
+        assert_eq!(legend_label(&one), "DTQN (1 seed)");
     }
 
     /// A panel is as wide as its longest legend label needs, and no wider than the usual panel

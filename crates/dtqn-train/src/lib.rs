@@ -19,6 +19,7 @@ pub mod parity_update;
 pub mod presets;
 pub mod progress;
 pub mod render;
+pub mod repeat;
 pub mod reproduce;
 pub mod run_dir;
 pub mod runplot;

@@ -148,3 +148,55 @@ fn sigkill_then_resume_equals_uninterrupted() {
     assert!(st.status.success());
     assert_eq!(before, std::fs::read_to_string(out_killed.join("results.csv")).unwrap());
 }
+
+/// `dtqn check-repeat` says a run made here repeats, and names the first cell that does not
+/// once one is changed (what a run made on another CPU kind shows).
+#[test]
+fn check_repeat_repeats_a_run_made_here_and_names_a_changed_cell() {
+    let bin = env!("CARGO_BIN_EXE_dtqn");
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = dir.path().join("cfg.toml");
+    std::fs::write(&cfg_path, common::tiny(1_400).to_toml()).unwrap();
+    let run = dir.path().join("run");
+    let st = Command::new(bin)
+        .args(["train", "--preset", "demo", "-q", "--config"])
+        .arg(&cfg_path)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let check = |out: &str| {
+        let o = Command::new(bin)
+            .args(["check-repeat", "-q", "--evals", "3", "--out"])
+            .arg(dir.path().join(out))
+            .arg(&run)
+            .output()
+            .unwrap();
+        let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+        (o.status.success(), text(&o.stdout), text(&o.stderr))
+    };
+    let (ok, out, err) = check("short-1");
+    assert!(ok, "{out}{err}");
+    assert!(out.contains("this machine repeats"), "{out}");
+    assert!(out.contains("first 3 rows of results.csv"), "{out}");
+    assert!(out.contains("update path of the run: fused CPU passes"), "{out}");
+
+    // One digit of the second evaluation's q_max, as another CPU kind's rounding would leave it.
+    let losses = run.join("losses.csv");
+    let text = std::fs::read_to_string(&losses).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let q_max = header.iter().position(|&c| c == "q_max").unwrap();
+    let mut cells: Vec<String> = lines[2].split(',').map(str::to_string).collect();
+    let last = cells[q_max].pop().unwrap();
+    cells[q_max].push(if last == '1' { '2' } else { '1' });
+    let step = cells[0].clone();
+    lines[2] = cells.join(",");
+    std::fs::write(&losses, lines.join("\n") + "\n").unwrap();
+    let (ok, out, err) = check("short-2");
+    assert!(!ok, "a changed cell must fail the check: {out}");
+    assert!(out.contains(&format!("losses.csv at step {step} differs in `q_max`")), "{out}");
+    assert!(err.contains("is not repeated on this machine"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

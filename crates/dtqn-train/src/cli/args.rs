@@ -32,6 +32,22 @@ pub(super) enum Command {
     Presets,
     /// Evaluate a checkpoint greedily.
     Eval(EvalArgs),
+    /// Whether this machine repeats a recorded run: trains its config.toml for its first
+    /// evaluations and compares every row (all columns but `hours`) with its CSVs. Exit status 1
+    /// where a cell differs (results repeat per CPU kind).
+    CheckRepeat {
+        /// The run directory (config.toml, results.csv, losses.csv).
+        run: PathBuf,
+        /// Evaluations to train for and compare (the rows at steps 0, period, …).
+        #[arg(long, default_value_t = 2)]
+        evals: u64,
+        /// Keep the short run here [default: a temporary directory, kept only when it differs].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// No progress lines.
+        #[arg(short, long)]
+        quiet: bool,
+    },
     /// Play an episode in the terminal (random or typed actions), or draw a Gridverse state.
     Render {
         /// Environment name or alias.

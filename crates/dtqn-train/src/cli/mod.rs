@@ -11,7 +11,7 @@ pub use args::Cli;
 use args::Command;
 use clap::Parser;
 use dtqn_envs::list_envs;
-use run::{cmd_eval, cmd_reproduce, cmd_train};
+use run::{cmd_check_repeat, cmd_eval, cmd_reproduce, cmd_train};
 use std::process::ExitCode;
 use tools::{
     cmd_bench, cmd_bench_update, cmd_conformance, cmd_import_torch, cmd_params, cmd_parity,
@@ -35,6 +35,9 @@ pub fn main() -> ExitCode {
             Ok(())
         }
         Command::Eval(a) => cmd_eval(a),
+        Command::CheckRepeat { run, evals, out, quiet } => {
+            cmd_check_repeat(&run, evals, out, quiet)
+        }
         Command::Conformance { files } => cmd_conformance(&files),
         Command::Parity { cases, device, update_path } => cmd_parity(&cases, device, update_path),
         Command::Params(a) => cmd_params(&a),

@@ -1,5 +1,6 @@
 //! The commands that train and evaluate: `train` (and `--resume`), `eval` (a checkpoint or an
-//! imported policy, greedily, with `--trace`) and `reproduce` (handed to `crate::reproduce`).
+//! imported policy, greedily, with `--trace`), `check-repeat` (handed to `crate::repeat`) and
+//! `reproduce` (handed to `crate::reproduce`).
 
 use super::args::{EvalArgs, ReproduceArgs, TrainArgs};
 use crate::config::{ModelKind, ResolvedConfig, RunConfig, paper_config};
@@ -8,6 +9,7 @@ use crate::networks::{NetworkChoice, WithNetwork, with_network};
 use crate::overestimate::Overestimates;
 use crate::presets::preset;
 use crate::progress::Progress;
+use crate::repeat::RepeatOptions;
 use crate::trainer::{self, EvalOutcome, TrainOptions, evaluate, files, input_spec};
 use anyhow::{Context, bail};
 use dtqn_envs::make_env;
@@ -119,6 +121,23 @@ pub(super) fn cmd_train(args: TrainArgs) -> anyhow::Result<()> {
         if let Some(o) = Overestimates::of(&rows, bound) {
             eprintln!("{}", o.summary(&cfg.env.name));
         }
+    }
+    Ok(())
+}
+
+pub(super) fn cmd_check_repeat(
+    run: &std::path::Path,
+    evals: u64,
+    out: Option<PathBuf>,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    let progress = if quiet { Progress::Quiet } else { Progress::Auto };
+    let report = crate::repeat::check(run, &RepeatOptions { evals, out, progress })?;
+    for line in report.lines() {
+        println!("{line}");
+    }
+    if !report.repeats() {
+        bail!("{} is not repeated on this machine", run.display());
     }
     Ok(())
 }

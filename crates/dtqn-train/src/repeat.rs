@@ -1,0 +1,295 @@
+//! Whether this machine repeats a recorded run (`dtqn check-repeat RUN`): train the run's own
+//! `config.toml` cut to its first few evaluations, then compare the rows with the recorded
+//! `results.csv` and `losses.csv`, every column but `hours`.
+//!
+//! Results repeat per CPU kind (the fused kernels pick AVX-512, AVX2 or portable code at run
+//! time and round differently; docs/REPRODUCTION.md), so this is the minutes-long answer to
+//! "can I extend or redraw this committed run here", where the alternative is the whole run.
+
+use crate::config::RunConfig;
+use crate::progress::Progress;
+use crate::trainer::{self, TrainOptions, files};
+use anyhow::{Context, bail};
+use std::path::{Path, PathBuf};
+
+/// The `results.csv` column that is wall-clock time, the one column that never repeats.
+const HOURS: &str = "hours";
+
+/// How to check.
+#[derive(Clone, Debug)]
+pub struct RepeatOptions {
+    /// Evaluations to train for (the rows compared); at least 1.
+    pub evals: u64,
+    /// Where to train the short run (kept); `None`: a temporary directory, removed when the
+    /// run repeats and kept (and named) when it does not.
+    pub out: Option<PathBuf>,
+    /// Progress of the short run.
+    pub progress: Progress,
+}
+
+/// The first cell where the short run and the recorded one part.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Difference {
+    /// `results.csv` or `losses.csv`.
+    pub file: &'static str,
+    /// The row's `step`.
+    pub step: String,
+    /// The column's name.
+    pub column: String,
+    /// This machine's value.
+    pub here: String,
+    /// The recorded value.
+    pub recorded: String,
+}
+
+/// What the check found.
+#[derive(Clone, Debug)]
+pub struct RepeatReport {
+    /// The recorded run's directory.
+    pub run: PathBuf,
+    /// Training steps of the short run.
+    pub steps: u64,
+    /// Rows compared in `results.csv` and `losses.csv`.
+    pub rows: (usize, usize),
+    /// `None`: every compared cell is equal.
+    pub difference: Option<Difference>,
+    /// The recorded run's `update_path` (its `finished.json`), or why it has none.
+    pub recorded_path: String,
+    /// This machine's update path (the short run's `finished.json`).
+    pub here_path: Option<String>,
+    /// Where the short run's files are, when they were kept.
+    pub kept: Option<PathBuf>,
+}
+
+impl RepeatReport {
+    /// Whether this machine repeats the run.
+    pub fn repeats(&self) -> bool {
+        self.difference.is_none()
+    }
+
+    /// The lines `dtqn check-repeat` prints.
+    pub fn lines(&self) -> Vec<String> {
+        let mut lines = vec![
+            format!(
+                "update path here: {}",
+                self.here_path.as_deref().unwrap_or("(not recorded by the short run)")
+            ),
+            format!("update path of the run: {}", self.recorded_path),
+        ];
+        match &self.difference {
+            None => lines.push(format!(
+                "this machine repeats {}: its first {} rows of results.csv (every column but \
+                 hours) and {} of losses.csv are equal, after {} training steps",
+                self.run.display(),
+                self.rows.0,
+                self.rows.1,
+                self.steps
+            )),
+            Some(d) => lines.push(format!(
+                "this machine does not repeat {}: {} at step {} differs in `{}` ({} here, {} \
+                 recorded); a run resumed or extended here would not continue it as it was made",
+                self.run.display(),
+                d.file,
+                d.step,
+                d.column,
+                d.here,
+                d.recorded
+            )),
+        }
+        if let Some(dir) = &self.kept {
+            lines.push(format!("the short run's files: {}", dir.display()));
+        }
+        lines
+    }
+}
+
+/// `cfg` cut to its first `evals` evaluations (or left whole where it has no more), with the ε
+/// schedule's duration pinned to the whole run's, so that the short run's rows are the long
+/// run's first rows.
+pub fn shortened(cfg: RunConfig, evals: u64) -> anyhow::Result<RunConfig> {
+    if evals == 0 {
+        bail!("--evals must be at least 1");
+    }
+    let whole = cfg.clone().resolve()?;
+    let mut short = cfg;
+    short.exploration.duration = Some(whole.epsilon_duration());
+    short.steps = whole.steps.min(evals.saturating_mul(whole.eval.period));
+    Ok(short)
+}
+
+/// Compares the rows of `here` with the first rows of `recorded` (two CSV texts of `file`),
+/// every column but those in `skip`: the first differing cell, and the rows compared. The
+/// headers must be equal; `recorded` must hold at least one row.
+pub fn compare_csv(
+    file: &'static str,
+    here: &str,
+    recorded: &str,
+    skip: &[&str],
+) -> anyhow::Result<(Option<Difference>, usize)> {
+    let mut here_lines = here.lines();
+    let mut recorded_lines = recorded.lines();
+    let header = here_lines.next().with_context(|| format!("the short run's {file} is empty"))?;
+    let recorded_header =
+        recorded_lines.next().with_context(|| format!("the recorded {file} is empty"))?;
+    if header != recorded_header {
+        bail!(
+            "{file}: the columns differ (here `{header}`, recorded `{recorded_header}`): the run \
+             was made by another version of the trainer"
+        );
+    }
+    let columns: Vec<&str> = header.split(',').collect();
+    let mut rows = 0;
+    for (a, b) in here_lines.zip(recorded_lines) {
+        let (a, b): (Vec<&str>, Vec<&str>) = (a.split(',').collect(), b.split(',').collect());
+        if a.len() != columns.len() || b.len() != columns.len() {
+            bail!(
+                "{file}: a row with {} or {} cells under {} columns",
+                a.len(),
+                b.len(),
+                columns.len()
+            );
+        }
+        for (i, name) in columns.iter().enumerate() {
+            if !skip.contains(name) && a[i] != b[i] {
+                let d = Difference {
+                    file,
+                    step: a[0].to_string(),
+                    column: name.to_string(),
+                    here: a[i].to_string(),
+                    recorded: b[i].to_string(),
+                };
+                return Ok((Some(d), rows));
+            }
+        }
+        rows += 1;
+    }
+    if rows == 0 {
+        bail!("{file}: no row to compare (the recorded run has not evaluated yet)");
+    }
+    Ok((None, rows))
+}
+
+/// Trains `run`'s config cut to `options.evals` evaluations and compares (module docs).
+pub fn check(run: &Path, options: &RepeatOptions) -> anyhow::Result<RepeatReport> {
+    let config_path = run.join(files::CONFIG);
+    let text = std::fs::read_to_string(&config_path).with_context(|| {
+        format!("reading {} (give a run directory, with its config.toml)", config_path.display())
+    })?;
+    let recorded_results = read(&run.join(files::RESULTS))?;
+    let recorded_losses = read(&run.join(files::LOSSES))?;
+    let cfg = RunConfig::from_toml(&text, &config_path.display().to_string())?;
+    let short = shortened(cfg, options.evals)?.resolve()?;
+
+    let temp = match &options.out {
+        Some(_) => None,
+        None => Some(tempfile::tempdir().context("a temporary directory for the short run")?),
+    };
+    let out = match (&options.out, &temp) {
+        (Some(dir), _) => dir.clone(),
+        (None, Some(t)) => t.path().join("run"),
+        (None, None) => unreachable!("a temporary directory where no --out is given"),
+    };
+    trainer::train(
+        &short,
+        &out,
+        &TrainOptions { progress: options.progress, ..TrainOptions::default() },
+    )?;
+    let here_path = update_path(&out.join(files::FINISHED));
+
+    let (mut difference, results_rows) = compare_csv(
+        files::RESULTS,
+        &read(&out.join(files::RESULTS))?,
+        &recorded_results,
+        &[HOURS],
+    )?;
+    let mut losses_rows = 0;
+    if difference.is_none() {
+        let (d, n) =
+            compare_csv(files::LOSSES, &read(&out.join(files::LOSSES))?, &recorded_losses, &[])?;
+        difference = d;
+        losses_rows = n;
+    }
+    let kept = match (temp, difference.is_some()) {
+        (None, _) => Some(out.clone()),
+        (Some(t), true) => Some(t.keep().join("run")),
+        (Some(_), false) => None,
+    };
+    Ok(RepeatReport {
+        run: run.to_path_buf(),
+        steps: short.steps,
+        rows: (results_rows, losses_rows),
+        difference,
+        recorded_path: recorded_path(&run.join(files::FINISHED)),
+        here_path,
+        kept,
+    })
+}
+
+fn read(path: &Path) -> anyhow::Result<String> {
+    std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))
+}
+
+/// The recorded run's update path in words, or why its `finished.json` does not name one.
+fn recorded_path(finished: &Path) -> String {
+    match (finished.exists(), update_path(finished)) {
+        (_, Some(path)) => path,
+        (true, None) => "(not recorded: a run finished before 2026-12-25)".to_string(),
+        (false, None) => "(not recorded: the run has not finished)".to_string(),
+    }
+}
+
+/// A `finished.json`'s `update_path`, where the file exists and names one.
+fn update_path(finished: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(finished).ok()?;
+    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
+    json.get("update_path")?.as_str().map(str::to_string)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const RESULTS: &str = "step,success_rate,hours,mean\n0,0.5,0.001,0.5\n100,0.25,0.002,0.375\n";
+
+    #[test]
+    fn equal_rows_but_hours_repeat() {
+        let here = "step,success_rate,hours,mean\n0,0.5,0.009,0.5\n";
+        let (d, rows) = compare_csv("results.csv", here, RESULTS, &[HOURS]).unwrap();
+        assert_eq!((d, rows), (None, 1));
+    }
+
+    #[test]
+    fn the_first_differing_cell_is_named() {
+        let here = "step,success_rate,hours,mean\n0,0.5,0.001,0.5\n100,0.25,0.002,0.37500001\n";
+        let (d, rows) = compare_csv("results.csv", here, RESULTS, &[HOURS]).unwrap();
+        let d = d.expect("a difference");
+        assert_eq!((d.step.as_str(), d.column.as_str()), ("100", "mean"));
+        assert_eq!((d.here.as_str(), d.recorded.as_str()), ("0.37500001", "0.375"));
+        assert_eq!(rows, 1, "rows before the differing one");
+        // Without the skip, `hours` is compared like any other column.
+        let here = "step,success_rate,hours,mean\n0,0.5,0.009,0.5\n";
+        let (d, _) = compare_csv("results.csv", here, RESULTS, &[]).unwrap();
+        assert_eq!(d.unwrap().column, "hours");
+    }
+
+    #[test]
+    fn other_columns_or_no_rows_are_errors() {
+        let e = compare_csv("losses.csv", "step,x\n0,1\n", "step,y\n0,1\n", &[]).unwrap_err();
+        assert!(e.to_string().contains("columns differ"), "{e}");
+        let e = compare_csv("losses.csv", "step,x\n0,1\n", "step,x\n", &[]).unwrap_err();
+        assert!(e.to_string().contains("no row to compare"), "{e}");
+    }
+
+    #[test]
+    fn a_shortened_config_keeps_the_whole_runs_schedule() {
+        let mut cfg = crate::presets::preset("demo").unwrap();
+        cfg.steps = 10_000;
+        cfg.eval.period = 500;
+        cfg.exploration.duration = None;
+        let short = shortened(cfg.clone(), 3).unwrap();
+        assert_eq!(short.steps, 1_500);
+        assert_eq!(short.exploration.duration, Some(1_000), "the whole run's steps / 10");
+        assert_eq!(shortened(cfg.clone(), 1_000).unwrap().steps, 10_000, "never longer");
+        assert!(shortened(cfg, 0).is_err());
+    }
+}
