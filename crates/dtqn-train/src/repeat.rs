@@ -231,6 +231,25 @@ fn read(path: &Path) -> anyhow::Result<String> {
 
 /// The recorded run's update path in words, or why its `finished.json` does not name one.
 fn recorded_path(finished: &Path) -> String {
+    let several = std::fs::read_to_string(finished)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|j| {
+            let paths: Vec<String> = j
+                .get("update_paths")?
+                .as_array()?
+                .iter()
+                .filter_map(|p| p.as_str().map(str::to_string))
+                .collect();
+            (paths.len() > 1).then_some(paths)
+        });
+    if let Some(paths) = several {
+        return format!(
+            "{} (resumed on another update path: its rows after the change repeat on no one \
+             machine; starts.json says where)",
+            paths.join(", then ")
+        );
+    }
     match (finished.exists(), update_path(finished)) {
         (_, Some(path)) => path,
         (true, None) => "(not recorded: a run finished before 2026-12-25)".to_string(),
@@ -278,6 +297,20 @@ mod tests {
         assert!(e.to_string().contains("columns differ"), "{e}");
         let e = compare_csv("losses.csv", "step,x\n0,1\n", "step,x\n", &[]).unwrap_err();
         assert!(e.to_string().contains("no row to compare"), "{e}");
+    }
+
+    #[test]
+    fn the_recorded_update_path_says_when_a_run_mixed_two() {
+        let dir = tempfile::tempdir().unwrap();
+        let finished = dir.path().join("finished.json");
+        assert!(recorded_path(&finished).contains("has not finished"));
+        std::fs::write(&finished, r#"{"steps": 1}"#).unwrap();
+        assert!(recorded_path(&finished).contains("before 2026-12-25"));
+        std::fs::write(&finished, r#"{"update_path": "b", "update_paths": ["b"]}"#).unwrap();
+        assert_eq!(recorded_path(&finished), "b");
+        std::fs::write(&finished, r#"{"update_path": "b", "update_paths": ["a", "b"]}"#).unwrap();
+        let said = recorded_path(&finished);
+        assert!(said.starts_with("a, then b (resumed on another update path"), "{said}");
     }
 
     #[test]

@@ -9,6 +9,9 @@ pub const RESULTS: &str = "results.csv";
 pub const LOSSES: &str = "losses.csv";
 /// The latest checkpoint.
 pub const CHECKPOINT: &str = "checkpoint.bin";
+/// Each start of the run (the first, every resume and extension): its first step and update
+/// path (`trainer::starts`).
+pub const STARTS: &str = "starts.json";
 /// Written when the run completed.
 pub const FINISHED: &str = "finished.json";
 /// The configuration `reproduce` (or a Slurm array) asked for, before resolution.
@@ -17,4 +20,4 @@ pub const REQUESTED: &str = "requested.toml";
 pub const TRAIN_LOG: &str = "train.log";
 /// The small files that describe a finished run completely for figures and tables: what may be
 /// committed so that `reproduce --plot-only` redraws a figure elsewhere (never the checkpoint).
-pub const SMALL_FILES: [&str; 4] = [CONFIG, RESULTS, LOSSES, FINISHED];
+pub const SMALL_FILES: [&str; 5] = [CONFIG, RESULTS, LOSSES, STARTS, FINISHED];

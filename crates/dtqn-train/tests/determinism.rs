@@ -200,3 +200,39 @@ fn check_repeat_repeats_a_run_made_here_and_names_a_changed_cell() {
     assert!(err.contains("is not repeated on this machine"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// Each start of a run is recorded with its update path, and a run resumed on another one (as
+/// on another kind of CPU) says so in its `finished.json`.
+#[test]
+fn a_run_resumed_on_another_update_path_lists_both() {
+    let (one, two) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let mut cfg = common::tiny(1_000);
+    cfg.eval.period = 200;
+    cfg.checkpoint.every_evals = 1;
+    let finished = |dir: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("finished.json")).unwrap()).unwrap()
+    };
+    for (dir, other) in [(one.path(), false), (two.path(), true)] {
+        train(&cfg, dir, &TrainOptions { stop_after_step: Some(500), ..quiet() }).unwrap();
+        if other {
+            // What the first start would have written on a machine with other kernels.
+            let starts = dir.join("starts.json");
+            let text = std::fs::read_to_string(&starts).unwrap();
+            assert!(text.contains("\"step\": 0"), "{text}");
+            std::fs::write(&starts, text.replace("fused CPU passes", "elsewhere")).unwrap();
+        }
+        train(&cfg, dir, &TrainOptions { resume: true, ..quiet() }).unwrap();
+    }
+    let starts: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(one.path().join("starts.json")).unwrap())
+            .unwrap();
+    assert_eq!(starts.len(), 2, "the first start and the resume: {starts:?}");
+    assert_eq!(starts[1]["step"], 401, "resumed after the checkpoint of step 400");
+    let (same, mixed) = (finished(one.path()), finished(two.path()));
+    assert_eq!(same["update_paths"].as_array().unwrap().len(), 1, "{same}");
+    assert_eq!(same["update_paths"][0], same["update_path"]);
+    let paths = mixed["update_paths"].as_array().unwrap();
+    assert_eq!(paths.len(), 2, "{mixed}");
+    assert!(paths[0].as_str().unwrap().starts_with("elsewhere"), "{mixed}");
+    assert_eq!(paths[1], mixed["update_path"]);
+}

@@ -230,9 +230,9 @@ fn a_figure_end_to_end_then_a_rerun_skips_finished_runs() {
         export.to_str().unwrap(),
     ]);
     assert!(ok, "{err}");
-    assert!(stdout.contains("exported 27 files"), "{stdout}"); // 6 runs × 4 files + 3 figure files
+    assert!(stdout.contains("exported 33 files"), "{stdout}"); // 6 runs × 5 files + 3 figure files
     let copied = export.join("runs/smoke/gv-memory-5x5/dqn/seed-1");
-    for f in ["config.toml", "results.csv", "losses.csv", "finished.json"] {
+    for f in ["config.toml", "results.csv", "losses.csv", "starts.json", "finished.json"] {
         assert!(copied.join(f).exists(), "{f}");
     }
     assert!(!copied.join("checkpoint.bin").exists() && run.join("checkpoint.bin").exists());

@@ -38,6 +38,7 @@ pub use crate::run_dir as files;
 
 mod act;
 mod bench;
+pub mod starts;
 pub use act::{EvalOutcome, act_q, argmax, evaluate};
 use act::{push_history, to_f32};
 pub use bench::{BenchReport, UpdateBenchReport, bench, bench_update, peak_rss_mb};
@@ -590,6 +591,9 @@ fn train_in<C: QNetworkConfig<Network: FusedUpdate>>(
     } else {
         None
     };
+    // Before an extension removes finished.json, which names the update path of a run made
+    // before starts.json existed.
+    let earlier_starts = if options.resume { starts::read(out)? } else { Vec::new() };
     if options.resume {
         if finished.exists() {
             check_finished(&finished)?;
@@ -679,15 +683,19 @@ fn train_in<C: QNetworkConfig<Network: FusedUpdate>>(
         truncate_csv_after_step(&out.join(files::RESULTS), step_done)?;
         truncate_csv_after_step(&out.join(files::LOSSES), step_done)?;
         options.progress.note(&format!("resuming {} after step {step_done}", out.display()));
+        if let Some(warning) = starts::record(out, earlier_starts, first_step, &lp.route.name())? {
+            options.progress.notice(&warning);
+        }
     } else {
         // A fresh start (also after a kill before the first checkpoint): clear partial output.
-        for f in [files::RESULTS, files::LOSSES, files::CHECKPOINT] {
+        for f in [files::RESULTS, files::LOSSES, files::CHECKPOINT, files::STARTS] {
             let p = out.join(f);
             if p.exists() {
                 crate::fs::remove_file(&p)?;
             }
         }
         crate::fs::write(&config_path, lp.cfg.to_toml())?;
+        starts::record(out, Vec::new(), 0, &lp.route.name())?;
         let first = lp.env.reset(Some(seed));
         lp.begin_episode(&first);
         let prefill = lp.cfg.train.prefill_steps;
@@ -748,13 +756,16 @@ fn train_in<C: QNetworkConfig<Network: FusedUpdate>>(
     }
     bar.finish();
     let evaluations = read_rows(out)?;
+    let all_starts = starts::read(out)?;
     let summary = serde_json::json!({
         "steps": steps,
         "hours": lp.hours(),
         "final_mean_success_rate": evaluations.last().map(|r| r.mean_success_rate),
         "final_mean_return": evaluations.last().map(|r| r.mean_return),
-        // Of this start: a resumed run names the route it finished on.
+        // Of this start: a resumed run names the route it finished on, and `update_paths` every
+        // route its starts trained on (more than one: the run is not one start's on any).
         "update_path": lp.route.name(),
+        "update_paths": starts::distinct_paths(&all_starts),
     });
     crate::write_atomically(&finished, serde_json::to_string_pretty(&summary)?.as_bytes())?;
     options.progress.note(&format!("done: results in {}", out.join(files::RESULTS).display()));
