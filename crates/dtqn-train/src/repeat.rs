@@ -8,6 +8,7 @@
 
 use crate::config::RunConfig;
 use crate::progress::Progress;
+use crate::trainer::starts::finished_json;
 use crate::trainer::{self, TrainOptions, files};
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
@@ -180,21 +181,19 @@ pub fn check(run: &Path, options: &RepeatOptions) -> anyhow::Result<RepeatReport
     let cfg = RunConfig::from_toml(&text, &config_path.display().to_string())?;
     let short = shortened(cfg, options.evals)?.resolve()?;
 
-    let temp = match &options.out {
-        Some(_) => None,
-        None => Some(tempfile::tempdir().context("a temporary directory for the short run")?),
-    };
-    let out = match (&options.out, &temp) {
-        (Some(dir), _) => dir.clone(),
-        (None, Some(t)) => t.path().join("run"),
-        (None, None) => unreachable!("a temporary directory where no --out is given"),
+    let (out, temp) = match &options.out {
+        Some(dir) => (dir.clone(), None),
+        None => {
+            let t = tempfile::tempdir().context("a temporary directory for the short run")?;
+            (t.path().join("run"), Some(t))
+        }
     };
     trainer::train(
         &short,
         &out,
         &TrainOptions { progress: options.progress, ..TrainOptions::default() },
     )?;
-    let here_path = update_path(&out.join(files::FINISHED));
+    let here_path = finished_json(&out.join(files::FINISHED)).and_then(|j| update_path(&j));
 
     let (mut difference, results_rows) = compare_csv(
         files::RESULTS,
@@ -231,37 +230,30 @@ fn read(path: &Path) -> anyhow::Result<String> {
 
 /// The recorded run's update path in words, or why its `finished.json` does not name one.
 fn recorded_path(finished: &Path) -> String {
-    let several = std::fs::read_to_string(finished)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|j| {
-            let paths: Vec<String> = j
-                .get("update_paths")?
-                .as_array()?
-                .iter()
-                .filter_map(|p| p.as_str().map(str::to_string))
-                .collect();
-            (paths.len() > 1).then_some(paths)
-        });
-    if let Some(paths) = several {
+    let Some(json) = finished_json(finished) else {
+        return match finished.exists() {
+            true => "(not recorded: its finished.json does not parse)".to_string(),
+            false => "(not recorded: the run has not finished)".to_string(),
+        };
+    };
+    let paths: Vec<&str> = json
+        .get("update_paths")
+        .and_then(|p| p.as_array())
+        .map(|a| a.iter().filter_map(|p| p.as_str()).collect())
+        .unwrap_or_default();
+    if paths.len() > 1 {
         return format!(
             "{} (resumed on another update path: its rows after the change repeat on no one \
              machine; starts.json says where)",
             paths.join(", then ")
         );
     }
-    match (finished.exists(), update_path(finished)) {
-        (_, Some(path)) => path,
-        (true, None) => "(not recorded: a run finished before 2026-12-25)".to_string(),
-        (false, None) => "(not recorded: the run has not finished)".to_string(),
-    }
+    update_path(&json).unwrap_or_else(|| "(not recorded: a run finished before 2026-12-25)".into())
 }
 
-/// A `finished.json`'s `update_path`, where the file exists and names one.
-fn update_path(finished: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(finished).ok()?;
-    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
-    json.get("update_path")?.as_str().map(str::to_string)
+/// A `finished.json`'s `update_path`, where it names one.
+fn update_path(finished: &serde_json::Value) -> Option<String> {
+    finished.get("update_path")?.as_str().map(str::to_string)
 }
 
 #[cfg(test)]

@@ -25,10 +25,7 @@ pub struct Start {
 pub fn read(out: &Path) -> anyhow::Result<Vec<Start>> {
     let path = out.join(super::files::STARTS);
     if !path.exists() {
-        let finished = out.join(super::files::FINISHED);
-        let recorded = std::fs::read_to_string(&finished)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        let recorded = finished_json(&out.join(super::files::FINISHED))
             .and_then(|j| j.get("update_path")?.as_str().map(str::to_string));
         return Ok(recorded.map(|p| Start { step: 0, update_path: p }).into_iter().collect());
     }
@@ -36,6 +33,11 @@ pub fn read(out: &Path) -> anyhow::Result<Vec<Start>> {
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text)
         .with_context(|| format!("{} is not a list of starts", path.display()))
+}
+
+/// A `finished.json` as JSON, where it exists and parses.
+pub fn finished_json(path: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }
 
 /// Records a start at `step` on `update_path` after those `earlier` (what [`read`] gave), and
