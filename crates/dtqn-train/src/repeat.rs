@@ -5,10 +5,12 @@
 //! Results repeat per CPU kind (the fused kernels pick AVX-512, AVX2 or portable code at run
 //! time and round differently; docs/REPRODUCTION.md), so this is the minutes-long answer to
 //! "can I extend or redraw this committed run here", where the alternative is the whole run.
+//! A run resumed on another update path (its `starts.json`) is compared only up to the step
+//! where its path changed: the rows after it repeat on no one machine.
 
 use crate::config::RunConfig;
 use crate::progress::Progress;
-use crate::trainer::starts::finished_json;
+use crate::trainer::starts::{self, Start, finished_json};
 use crate::trainer::{self, TrainOptions, files};
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
@@ -60,6 +62,9 @@ pub struct RepeatReport {
     pub here_path: Option<String>,
     /// Where the short run's files are, when they were kept.
     pub kept: Option<PathBuf>,
+    /// Where the recorded run was resumed on another update path: that start's first step and
+    /// the path of the starts before it (the rows compared are those before that step).
+    pub cut: Option<(u64, String)>,
 }
 
 impl RepeatReport {
@@ -77,6 +82,12 @@ impl RepeatReport {
             ),
             format!("update path of the run: {}", self.recorded_path),
         ];
+        if let Some((step, path)) = &self.cut {
+            lines.push(format!(
+                "the run was resumed on another update path at step {step}: only its rows before \
+                 step {step} (made on `{path}`) are compared"
+            ));
+        }
         match &self.difference {
             None => lines.push(format!(
                 "this machine repeats {}: its first {} rows of results.csv (every column but \
@@ -116,6 +127,14 @@ pub fn shortened(cfg: RunConfig, evals: u64) -> anyhow::Result<RunConfig> {
     short.exploration.duration = Some(whole.epsilon_duration());
     short.steps = whole.steps.min(evals.saturating_mul(whole.eval.period));
     Ok(short)
+}
+
+/// The first start of `starts` on another update path than the first one: its first step and
+/// the first start's path. Rows from that step on were trained on the other path.
+pub fn path_change(starts: &[Start]) -> Option<(u64, String)> {
+    let first = starts.first()?;
+    let change = starts.iter().find(|s| s.update_path != first.update_path)?;
+    Some((change.step, first.update_path.clone()))
 }
 
 /// Compares the rows of `here` with the first rows of `recorded` (two CSV texts of `file`),
@@ -179,7 +198,13 @@ pub fn check(run: &Path, options: &RepeatOptions) -> anyhow::Result<RepeatReport
     let recorded_results = read(&run.join(files::RESULTS))?;
     let recorded_losses = read(&run.join(files::LOSSES))?;
     let cfg = RunConfig::from_toml(&text, &config_path.display().to_string())?;
-    let short = shortened(cfg, options.evals)?.resolve()?;
+    let cut = path_change(&starts::read(run)?);
+    let mut short = shortened(cfg, options.evals)?;
+    if let Some((step, _)) = &cut {
+        // Training steps 0..step were all made on the first path, and so were the rows before it.
+        short.steps = short.steps.min(*step);
+    }
+    let short = short.resolve()?;
 
     let (out, temp) = match &options.out {
         Some(dir) => (dir.clone(), None),
@@ -221,6 +246,7 @@ pub fn check(run: &Path, options: &RepeatOptions) -> anyhow::Result<RepeatReport
         recorded_path: recorded_path(&run.join(files::FINISHED)),
         here_path,
         kept,
+        cut,
     })
 }
 
@@ -303,6 +329,15 @@ mod tests {
         std::fs::write(&finished, r#"{"update_path": "b", "update_paths": ["a", "b"]}"#).unwrap();
         let said = recorded_path(&finished);
         assert!(said.starts_with("a, then b (resumed on another update path"), "{said}");
+    }
+
+    #[test]
+    fn the_path_change_is_the_first_start_on_another_path() {
+        let start = |step, p: &str| Start { step, update_path: p.into() };
+        assert_eq!(path_change(&[]), None);
+        assert_eq!(path_change(&[start(0, "a"), start(501, "a")]), None, "one path");
+        let mixed = [start(0, "a"), start(501, "a"), start(901, "b"), start(1201, "a")];
+        assert_eq!(path_change(&mixed), Some((901, "a".into())));
     }
 
     #[test]

@@ -199,6 +199,28 @@ fn check_repeat_repeats_a_run_made_here_and_names_a_changed_cell() {
     assert!(out.contains(&format!("losses.csv at step {step} differs in `q_max`")), "{out}");
     assert!(err.contains("is not repeated on this machine"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
+
+    // The same run as if resumed on another update path at the changed row's step: the rows from
+    // there on were made elsewhere, so only those before it are compared, and they repeat.
+    let starts_path = run.join("starts.json");
+    let mut starts: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&starts_path).unwrap()).unwrap();
+    assert_eq!(starts.len(), 1, "{starts:?}");
+    let here_path = starts[0]["update_path"].as_str().unwrap().to_string();
+    starts.push(
+        serde_json::json!({"step": step.parse::<u64>().unwrap(), "update_path": "elsewhere"}),
+    );
+    std::fs::write(&starts_path, serde_json::to_string(&starts).unwrap()).unwrap();
+    let (ok, out, err) = check("short-3");
+    assert!(ok, "rows before the change repeat: {out}{err}");
+    assert!(out.contains("first 1 rows of results.csv"), "{out}");
+    assert!(
+        out.contains(&format!(
+            "resumed on another update path at step {step}: only its rows before step {step} \
+             (made on `{here_path}`)"
+        )),
+        "{out}"
+    );
 }
 
 /// Each start of a run is recorded with its update path, and a run resumed on another one (as
