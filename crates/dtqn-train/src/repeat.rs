@@ -10,7 +10,7 @@
 
 use crate::config::RunConfig;
 use crate::progress::Progress;
-use crate::trainer::starts::{self, Start, finished_json};
+use crate::trainer::starts::{self, Start, finished_json, update_path};
 use crate::trainer::{self, TrainOptions, files};
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
@@ -275,11 +275,6 @@ fn recorded_path(finished: &Path) -> String {
         );
     }
     update_path(&json).unwrap_or_else(|| "(not recorded: a run finished before 2026-12-25)".into())
-}
-
-/// A `finished.json`'s `update_path`, where it names one.
-fn update_path(finished: &serde_json::Value) -> Option<String> {
-    finished.get("update_path")?.as_str().map(str::to_string)
 }
 
 #[cfg(test)]

@@ -25,8 +25,8 @@ pub struct Start {
 pub fn read(out: &Path) -> anyhow::Result<Vec<Start>> {
     let path = out.join(super::files::STARTS);
     if !path.exists() {
-        let recorded = finished_json(&out.join(super::files::FINISHED))
-            .and_then(|j| j.get("update_path")?.as_str().map(str::to_string));
+        let recorded =
+            finished_json(&out.join(super::files::FINISHED)).and_then(|j| update_path(&j));
         return Ok(recorded.map(|p| Start { step: 0, update_path: p }).into_iter().collect());
     }
     let text =
@@ -38,6 +38,11 @@ pub fn read(out: &Path) -> anyhow::Result<Vec<Start>> {
 /// A `finished.json` as JSON, where it exists and parses.
 pub fn finished_json(path: &Path) -> Option<serde_json::Value> {
     serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
+/// A `finished.json`'s `update_path` (the path its last start trained on), where it names one.
+pub fn update_path(finished: &serde_json::Value) -> Option<String> {
+    finished.get("update_path")?.as_str().map(str::to_string)
 }
 
 /// Records a start at `step` on `update_path` after those `earlier` (what [`read`] gave), and
