@@ -12,7 +12,7 @@ use dtqn_model::DtqnConfig;
 pub enum Scale {
     /// Minutes: 1,500 steps, a tiny network, 2 seeds — proves the pipeline.
     Smoke,
-    /// Minutes a run on one core of a laptop (5 to 28 here): a small network and per-domain
+    /// Minutes a run on one core of a laptop (4 to 28 here): a small network and per-domain
     /// lengths at which DTQN learns the tasks it can learn at that budget
     /// (docs/results/laptop/), 3 seeds.
     Laptop,
@@ -69,7 +69,10 @@ const fn row(
 /// The laptop scale, domain by domain. Why each value, and what each gives across seeds:
 /// docs/results/laptop/README.md.
 pub const LAPTOP: [LaptopDomain; 8] = [
-    row("hallway", 150_000, 20, None, 1_000, 3e-4, 1),
+    // k 10 (2026-12-25): a run fits five minutes here (4.1-4.5 min, one per core) and seeds 1-5
+    // end at 0.80-1.00; at k 20 they needed about 6.6 min for 0.84-1.00, and 100k steps of k 20
+    // (4.5 min) gave 2 of 5 (docs/results/laptop/investigations.md, "Five-minute budgets").
+    row("hallway", 150_000, 10, None, 1_000, 3e-4, 1),
     // The laptop-heavenhell preset (d 16, one head, batch 64, k 50, 100,000 prefill steps, a
     // uniformly random behaviour with action repeat 0.5, tail windows, γ 0.95): with the common
     // settings (d 32, ε-greedy, 100,000 steps) DTQN ended at 0.09 on seeds 1-3

@@ -1,6 +1,7 @@
 //! `dtqn reproduce`: plans for every id, a small figure end to end (runs, skip on re-run,
 //! aggregated CSV, images, table), runs made with other settings refused, Slurm emission.
 
+use dtqn_train::config::RunConfig;
 use dtqn_train::device::DeviceChoice;
 use dtqn_train::reproduce::{IDS, Scale, figure, plan};
 use std::path::Path;
@@ -116,6 +117,31 @@ fn laptop_series_of_a_panel_differ_only_in_the_network() {
             assert_eq!(a, b, "{id} {} {}", r.domain, r.series.key());
         }
     }
+}
+
+/// The laptop results committed under docs/results/laptop are what `reproduce --scale laptop`
+/// plans today: every run of seeds 1-3 of the figures drawn there is there, finished, with the
+/// planned configuration. A laptop row changed in `scale.rs` without its panels re-run (and
+/// their old runs moved aside) fails here, before the figures and the README say the wrong thing.
+#[test]
+fn the_committed_laptop_runs_are_todays_laptop_plan() {
+    let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/results/laptop");
+    let mut checked = std::collections::HashSet::new();
+    for id in ["fig2", "fig5", "fig6", "fig7", "fig8", "table1"] {
+        let runs = plan(&figure(id).unwrap(), Scale::Laptop, 3, DeviceChoice::Flex, &out).unwrap();
+        for r in &runs {
+            let path = r.dir.join("config.toml");
+            let text = std::fs::read_to_string(&path)
+                .unwrap_or_else(|e| panic!("{id}: {}: {e}", path.display()));
+            let stored = RunConfig::from_toml(&text, &path.display().to_string()).unwrap();
+            assert!(stored == r.config, "{id}: {} was run with other settings", r.dir.display());
+            let finished = r.dir.join("finished.json");
+            assert!(finished.exists(), "{id}: {} is not finished", r.dir.display());
+            checked.insert(r.dir.clone());
+        }
+    }
+    // fig2's 96 runs, table1's and fig5's that are not fig2's, fig6-fig8's HeavenHell panels.
+    assert!(checked.len() > 200, "{} runs", checked.len());
 }
 
 #[test]
