@@ -140,8 +140,9 @@ fn the_committed_laptop_runs_are_todays_laptop_plan() {
             checked.insert(r.dir.clone());
         }
     }
-    // fig2's 96 runs, table1's and fig5's that are not fig2's, fig6-fig8's HeavenHell panels.
-    assert!(checked.len() > 200, "{} runs", checked.len());
+    // fig2's 96; table1's six variants on three domains (54) and fig5's ADRQN and DARQN on three
+    // (18), their DTQN, DRQN and DQN being fig2's; fig6-fig8's HeavenHell variants (18).
+    assert_eq!(checked.len(), 96 + 54 + 18 + 18);
 }
 
 #[test]

@@ -106,7 +106,7 @@ pub(super) fn cmd_bench(args: &NetworkArgs, steps: u64, prefill: u64) -> anyhow:
         cfg.network.d_model,
         cfg.train.context_len
     );
-    let r = trainer::bench(&cfg, steps, prefill, true)?;
+    let r = trainer::bench(&cfg, steps, prefill, 0, true)?;
     eprintln!("{}", r.update_route);
     println!("steps: {}", r.steps);
     println!("steps_per_s: {:.3}", r.steps_per_s);

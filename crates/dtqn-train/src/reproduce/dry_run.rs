@@ -10,6 +10,12 @@ use crate::schedule::Epsilon;
 /// Training steps a dry run times per distinct configuration.
 const TIMED_STEPS: u64 = 60;
 
+/// Untimed training steps before them: the first steps of a network's update and acting paths
+/// pay one-off costs (first touches of their code and buffers) that are a large share of 60
+/// fast steps: on 2026-12-25 the first configuration a dry run timed was estimated at 1.25-1.7
+/// times its real runs (docs/results/laptop/dry-run.md, "Hallway and Gridverse 5x5 at k 10").
+const WARMUP_STEPS: u64 = 20;
+
 /// Episodes of the one evaluation a dry run times per distinct configuration (to price an
 /// evaluation step; a run's own evaluations play `eval.episodes`).
 const TIMED_EVAL_EPISODES: usize = 3;
@@ -51,7 +57,8 @@ pub fn measure_step_cost(cfg: &RunConfig) -> anyhow::Result<(StepCost, u64)> {
     let mut timed = cfg.clone();
     timed.exploration = ExplorationConfig::constant(mean_epsilon(&cfg.clone().resolve()?));
     timed.eval.episodes = TIMED_EVAL_EPISODES;
-    let r = crate::trainer::bench(&timed, TIMED_STEPS, cfg.train.batch_size as u64, true)?;
+    let prefill = cfg.train.batch_size as u64;
+    let r = crate::trainer::bench(&timed, TIMED_STEPS, prefill, WARMUP_STEPS, true)?;
     let eval_s = r.eval_s.expect("bench timed an evaluation");
     let eval_steps = r.eval_steps.expect("bench counted the evaluation's steps").max(1);
     let cost = StepCost { train_s: 1.0 / r.steps_per_s, eval_step_s: eval_s / eval_steps as f64 };
@@ -127,7 +134,7 @@ pub(super) fn dry_run(
     }
     let hours = total_secs / 3600.0;
     println!(
-        "total: {} distinct unfinished runs, {} environment steps, estimated {:.1} h of one core ({:.1} h with --jobs {}), and the evaluations add at most {:.1} min of one core; estimate = the mean training step timed here (dtqn bench, {TIMED_STEPS} steps at the run's mean ε) × steps; the evaluations' bound = one greedy step's time × every evaluation episode played to its step limit, as a policy that never ends one plays them; run it on an idle machine",
+        "total: {} distinct unfinished runs, {} environment steps, estimated {:.1} h of one core ({:.1} h with --jobs {}), and the evaluations add at most {:.1} min of one core; estimate = the mean training step timed here (dtqn bench, {TIMED_STEPS} steps after {WARMUP_STEPS} untimed ones, at the run's mean ε) × steps; the evaluations' bound = one greedy step's time × every evaluation episode played to its step limit, as a policy that never ends one plays them; run it on an idle machine",
         unfinished,
         total_steps,
         hours,

@@ -82,15 +82,17 @@ pub fn peak_rss_mb() -> f64 {
     crate::fs::proc_kb("/proc/self/status", "VmHWM").map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
-/// Runs the training loop of `cfg` for `steps` steps after `prefill` random steps, without
-/// files, timing each phase, then (with `time_eval`) one evaluation.
+/// Runs the training loop of `cfg` for `steps` timed steps after `prefill` random steps and
+/// `warmup` untimed training steps, without files, timing each phase, then (with `time_eval`)
+/// one evaluation.
 pub fn bench(
     cfg: &RunConfig,
     steps: u64,
     prefill: u64,
+    warmup: u64,
     time_eval: bool,
 ) -> anyhow::Result<BenchReport> {
-    match run_bench(cfg, BenchMode::Loop { steps, prefill, time_eval })? {
+    match run_bench(cfg, BenchMode::Loop { steps, prefill, warmup, time_eval })? {
         BenchOutcome::Loop(r) => Ok(r),
         BenchOutcome::Update(_) => unreachable!("a loop bench reports the loop"),
     }
@@ -98,9 +100,9 @@ pub fn bench(
 
 /// What a benchmark times.
 enum BenchMode {
-    /// The real loop: `prefill` random steps, then `steps` timed training steps, then one
-    /// timed evaluation if `time_eval`.
-    Loop { steps: u64, prefill: u64, time_eval: bool },
+    /// The real loop: `prefill` random steps, `warmup` untimed training steps, then `steps`
+    /// timed training steps, then one timed evaluation if `time_eval`.
+    Loop { steps: u64, prefill: u64, warmup: u64, time_eval: bool },
     /// `warmup` + `reps` updates on a synthetic batch, then acting forwards.
     Update { reps: usize, warmup: usize },
 }
@@ -130,8 +132,8 @@ impl WithNetwork for BenchJob<'_> {
     {
         let mut lp = Loop::new(net_cfg, self.cfg.clone(), Path::new("."))?;
         match self.mode {
-            BenchMode::Loop { steps, prefill, time_eval } => {
-                lp.bench_loop(steps, prefill, time_eval).map(BenchOutcome::Loop)
+            BenchMode::Loop { steps, prefill, warmup, time_eval } => {
+                lp.bench_loop(steps, prefill, warmup, time_eval).map(BenchOutcome::Loop)
             }
             BenchMode::Update { reps, warmup } => {
                 lp.bench_update(reps, warmup).map(BenchOutcome::Update)
@@ -145,6 +147,7 @@ impl<N: FusedUpdate> Loop<N> {
         &mut self,
         steps: u64,
         prefill: u64,
+        warmup: u64,
         time_eval: bool,
     ) -> anyhow::Result<BenchReport> {
         let first = self.env.reset(Some(self.cfg.seed));
@@ -153,9 +156,12 @@ impl<N: FusedUpdate> Loop<N> {
             let a = self.random_action();
             self.env_step(a)?;
         }
+        for step in 0..warmup {
+            self.train_step(step)?;
+        }
         let (mut act, mut env, mut sample, mut update) = (vec![], vec![], vec![], vec![]);
         let start = Instant::now();
-        for step in 0..steps {
+        for step in warmup..warmup + steps {
             let t = self.train_step(step)?;
             act.push(t.act);
             env.push(t.env);
