@@ -84,7 +84,7 @@ pub const LAPTOP: [LaptopDomain; 8] = [
     // Two layers (the paper's depth): with one, seeds 1-4 ended at 0.39-0.94 (1 of 4 high) once
     // the update's rounding changed; with two, seeds 1-5 end at 0.98-1.00
     // (docs/results/laptop/investigations.md, "Gridverse 5x5: two layers"). k 10 (2026-12-25):
-    // a run fits five minutes (4.7-4.8 min, one per core) and seeds 1-5 still end high, where k
+    // a run fits five minutes (4.7-4.9 min, one per core) and seeds 1-5 still end high, where k
     // 20 took about 9.3 min ("Five-minute budgets").
     row("gv-memory-5x5", 100_000, 10, Some(100), 1_000, 3e-4, 2),
     row("gv-memory-7x7", 100_000, 20, Some(100), 1_000, 3e-4, 1),
