@@ -93,8 +93,10 @@ pub const LAPTOP: [LaptopDomain; 8] = [
     row("car-flag", 100_000, 20, None, 1_000, 3e-4, 1),
     // lr 1e-4: at the paper's 3e-4 DTQN plateaued near 0.8 with Q-values above the largest
     // possible return (0) in most of its runs (docs/results/laptop/README.md, "Memory Cards:
-    // from lr 3e-4 to 1e-4").
-    row("memory-cards", 50_000, 50, None, 10_000, 1e-4, 1),
+    // from lr 3e-4 to 1e-4"). 40k steps (2026-12-25): a run fits about five minutes (5.3 min,
+    // one per core) and seeds 1-5 still end high, where 50k took about 6.6 min
+    // (docs/results/laptop/investigations.md, "Five-minute budgets").
+    row("memory-cards", 40_000, 50, None, 10_000, 1e-4, 1),
 ];
 
 impl Scale {
